@@ -53,13 +53,13 @@ reproduce: $(STAMP)
 	$(BIN)/piezo-train --config configs/ppo_lower.yaml --set seed=0 --out runs/reproduce/lower_seed0
 	$(BIN)/piezo-eval $(foreach s,$(REPRO_SEEDS),runs/reproduce/lift_seed$(s)) \
 	  runs/reproduce/lower_seed0 --loads 0:7:8 --direction both --seeds 2 --out results
-	$(BIN)/python -m agents.analysis results
+	$(BIN)/python -m agents.evaluation.analysis results
 
 # The speed ceiling of any open-loop drive under the driver limits (issue 5's evidence):
 # the free-tip ceiling estimate and a direct optimisation of four independent channel
 # waveforms. About 5 min on 2 cores.
 bound: $(STAMP)
-	$(BIN)/python -m agents.bound --json results/bound.json
+	$(BIN)/python -m agents.studies.bound --json results/bound.json
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache

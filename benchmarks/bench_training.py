@@ -12,7 +12,7 @@ Run: python benchmarks/bench_training.py [--config configs/ppo_quick.yaml]
   piezo-train) and every ``--eval-every`` steps plays one deterministic episode at
   L0 = 4 N (lifting, nominal motor); its speed over the second half of the episode is
   compared with the tuned trapezoid's at 4 N (the cached baseline sweep of
-  ``agents.baselines`` under the same env limits). Reports the first training wall time
+  ``agents.openloop.baselines`` under the same env limits). Reports the first training wall time
   (the probes' episodes excluded) and step count at which the policy is faster, or that
   it never was.
 No assertions; prints a table.
@@ -29,9 +29,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: see README, 
 
 import numpy as np  # noqa: E402
 
-from agents import baselines as bl  # noqa: E402
-from agents.config import load_config  # noqa: E402
-from agents.train import build_model, env_kwargs_of, make_vec_env, wrap_normalize  # noqa: E402
+from agents.openloop import baselines as bl  # noqa: E402
+from agents.rl.config import load_config  # noqa: E402
+from agents.rl.train import build_model, env_kwargs_of, make_vec_env, wrap_normalize  # noqa: E402
 from piezo_env.task import PiezoLegsConfig  # noqa: E402
 
 LOAD = 4.0

@@ -36,7 +36,7 @@ def tiny_config(tmp_path):
 @pytest.fixture(scope="session")
 def trained_run(tmp_path_factory):
     """A run directory trained for 2048 steps (shared, read-only for the tests)."""
-    from agents.train import main
+    from agents.rl.train import main
 
     tmp = tmp_path_factory.mktemp("trained")
     cfg = tmp / "tiny.yaml"

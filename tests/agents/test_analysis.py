@@ -10,8 +10,8 @@ import shutil
 import numpy as np
 import pytest
 
-from agents import analysis as an
-from agents.evaluate import main as eval_main
+from agents.evaluation import analysis as an
+from agents.evaluation.evaluate import main as eval_main
 
 DT = 12.5e-6
 

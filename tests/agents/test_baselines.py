@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents import baselines as bl
+from agents.openloop import baselines as bl
 from piezo_env.calibrate import calibrated_params
 from piezo_env.physics import Trapezoid, simulate
 

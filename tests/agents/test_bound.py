@@ -8,8 +8,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from agents import baselines as bl
-from agents import bound as bd
+from agents.openloop import baselines as bl
+from agents.studies import bound as bd
 from piezo_env.calibrate import calibrated_params
 
 P = calibrated_params()

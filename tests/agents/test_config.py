@@ -8,7 +8,7 @@ import re
 import pytest
 import yaml
 
-from agents.config import (
+from agents.rl.config import (
     ConfigError,
     TrainConfig,
     all_keys,

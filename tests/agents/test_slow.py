@@ -8,14 +8,14 @@ import time
 
 import pytest
 
-from agents import baselines as bl
+from agents.openloop import baselines as bl
 from piezo_env.calibrate import calibrated_params
 
 
 @pytest.mark.slow
 def test_quick_config_trains_and_beats_the_paper(tmp_path):
-    from agents.evaluate import main as eval_main
-    from agents.train import main as train_main
+    from agents.evaluation.evaluate import main as eval_main
+    from agents.rl.train import main as train_main
 
     run = tmp_path / "demo"
     t0 = time.time()

@@ -10,8 +10,8 @@ import shutil
 
 import pytest
 
-from agents.config import load_config
-from agents.train import TrainError, latest_checkpoint, load_model, main, train
+from agents.rl.config import load_config
+from agents.rl.train import TrainError, latest_checkpoint, load_model, main, train
 
 
 def _rows(path):

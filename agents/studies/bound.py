@@ -1,6 +1,6 @@
 """How fast can ANY drive lift the rod under the driver limits? Evidence for issue 5.
 
-``python -m agents.bound [--json PATH] [--budget small|full]``
+``python -m agents.studies.bound [--json PATH] [--budget small|full]``
 
 Two pieces of evidence, at the lifting loads L0 = 0, 2, 4, 6 N, under the env's default
 driver limits (0-24 V, 100 mA per channel enforced as |dV/dt| <= current_limit /
@@ -25,8 +25,8 @@ channel_capacitance, cycle frequency <= 2500 Hz):
 (b) A direct numerical optimisation of the most general open-loop periodic drive the
     channels-mode env allows: four INDEPENDENT channel waveforms (no shared shape, no
     imposed phase relations) plus the cycle frequency, played through the same clip and
-    rate limiter the env and the baselines use (:func:`agents.baselines.rate_limit`),
-    evaluated on the batched physics (:func:`agents.baselines.run_batch`), optimised per
+    rate limiter the env and the baselines use (:func:`agents.openloop.baselines.rate_limit`),
+    evaluated on the batched physics (:func:`agents.openloop.baselines.run_batch`), optimised per
     load with scipy differential evolution then Nelder-Mead, seeded with the tuned
     trapezoid. Two search spaces: ``fourier`` (per channel an offset and ``harmonics``
     harmonics, amplitudes large enough that clipping gives near-square targets) and
@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 import scipy.optimize
 
-from agents import baselines as bl
+from agents.openloop import baselines as bl
 from piezo_env.physics import DEFAULT_DT, LegFEM, MotorParams, reduce_leg
 
 LOADS = (0.0, 2.0, 4.0, 6.0)
@@ -262,7 +262,7 @@ def general_voltages(drives: list[GeneralDrive], limits: bl.DriverLimits,
                      params: MotorParams, n_steps: int, dt: float = DEFAULT_DT) -> np.ndarray:
     """Applied channel voltages (n_steps + 1, M, 4) [V] at t = k dt: targets clipped to the
     voltage range and rate-limited to the slew limit from 0 V, exactly as
-    :func:`agents.baselines.drive_voltages` does for the baselines."""
+    :func:`agents.openloop.baselines.drive_voltages` does for the baselines."""
     t = np.arange(n_steps + 1) * dt
     target = np.clip(_targets(drives, t), limits.voltage_min, limits.voltage_max)
     return bl.rate_limit(target, limits.slew_rate(params) * dt, v0=np.zeros(target.shape[1:]))
@@ -475,9 +475,9 @@ def optimise(params: MotorParams, problems: list[dict], budget: BoundBudget, log
 def describe(params: MotorParams, drive: GeneralDrive, limits: bl.DriverLimits,
              duration: float = 0.02, dt: float = DEFAULT_DT) -> dict:
     """Shape of the applied (clipped, rate-limited) voltages over the last cycle
-    (:func:`agents.analysis.voltage_features`), and the fraction of the cycle where a
+    (:func:`agents.evaluation.analysis.voltage_features`), and the fraction of the cycle where a
     pair's stack difference moves at the full 2 x slew."""
-    from .analysis import voltage_features
+    from agents.evaluation.analysis import voltage_features
 
     n_steps = int(round(duration / dt))
     v = general_voltages([drive], limits, params, n_steps, dt)[:, 0]  # (T+1, 4)

@@ -6,16 +6,16 @@
 Each policy (deterministic, its VecNormalize statistics applied) runs one episode of its
 own env per load and seed, with the load fixed and domain randomisation off (the nominal
 motor the baselines run on); a policy is evaluated in the direction it was trained for.
-Every baseline (:mod:`agents.baselines`) runs on the batched physics under the same
+Every baseline (:mod:`agents.openloop.baselines`) runs on the batched physics under the same
 driver limits. Speeds are means over the second half of the episode. The learned drive is
-exported (``waveform.csv``, :mod:`agents.export`) and replayed open loop.
+exported (``waveform.csv``, :mod:`agents.evaluation.export`) and replayed open loop.
 
 Writes to ``--out`` (default ``RUN_DIR/eval``, or ``runs/eval`` without a run):
 ``results.csv``, ``results.json`` (rows, column meanings, per-drive summary),
 ``waveform.csv`` (one steady cycle per load of the policy; ``waveform_<run>.csv`` per
 policy when several runs are evaluated) and the figures
 ``speed_vs_load.png``, ``tip_trajectories.png``, ``channel_voltages.png`` and
-``training_curve.png`` (see :mod:`agents.plots`); prints the comparison table.
+``training_curve.png`` (see :mod:`agents.evaluation.plots`); prints the comparison table.
 """
 
 from __future__ import annotations
@@ -31,10 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import baselines as bl
-from . import export
-from .config import ConfigError, TrainConfig
-from .train import (
+from agents.evaluation import export
+from agents.openloop import baselines as bl
+from agents.rl.config import ConfigError, TrainConfig
+from agents.rl.train import (
     TrainError,
     env_kwargs_of,
     latest_checkpoint,
@@ -369,7 +369,7 @@ def evaluate(runs: list[PolicyRun], loads, directions, n_seeds: int, out: Path,
              for name, cs in cycles.items()}
     figures = []
     if plots:
-        from . import plots as pl
+        from agents.evaluation import plots as pl
 
         figures = pl.all_figures(out, rows, details, runs, sweeps)
     result = {

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError, TrainConfig, describe, load_config, save_config
+from agents.rl.config import ConfigError, TrainConfig, describe, load_config, save_config
 
 CONFIG_FILE = "config.yaml"
 

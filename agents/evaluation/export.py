@@ -224,7 +224,7 @@ def select_cycle(candidates: list[Cycle], target_speed: float, params, duration:
     step :func:`simulate` uses). Returns (the cycle, every candidate's replay speed)."""
     if len(candidates) == 1:
         return candidates[0], np.array([np.nan])
-    from .baselines import run_batch
+    from agents.openloop.baselines import run_batch
 
     c0 = candidates[0]
     n = int(round(duration / c0.dt))
@@ -239,7 +239,7 @@ def select_cycle(candidates: list[Cycle], target_speed: float, params, duration:
 def driver_output(cycle: Cycle, t: np.ndarray, slew_rate: float) -> np.ndarray:
     """The cycle repeated at times t, through the driver's slew limit (from its first
     value), (T, 4) [V]."""
-    from .baselines import rate_limit
+    from agents.openloop.baselines import rate_limit
 
     v = cycle.voltages_at(t)
     step = slew_rate * float(t[1] - t[0]) * (1 + 1e-9)

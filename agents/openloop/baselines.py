@@ -762,7 +762,7 @@ def baseline_sweeps(params: MotorParams, settings: list[SweepSettings], *, cache
 
 
 def main(argv=None):
-    """python -m agents.baselines [--loads 0:7:8] [--direction both] [--quick]"""
+    """python -m agents.openloop.baselines [--loads 0:7:8] [--direction both] [--quick]"""
     import argparse
 
     from piezo_env.calibrate import calibrated_params

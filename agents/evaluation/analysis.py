@@ -1,6 +1,6 @@
 """What the learned drive does differently, and whether issue 5's targets are met.
 
-``python -m agents.analysis RESULTS_DIR [--loads 0,2,4,6] [--no-plots]``
+``python -m agents.evaluation.analysis RESULTS_DIR [--loads 0,2,4,6] [--no-plots]``
 
 Reads a piezo-eval output folder (``results.json`` and the policies' ``waveform*.csv``)
 and writes beside it:
@@ -41,10 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.evaluation import export
+from agents.openloop import baselines as bl
 from piezo_env.physics import DEFAULT_DT, PeriodicDrive, channels_to_electrodes, simulate
-
-from . import baselines as bl
-from . import export
 
 TARGETS = {
     "lift_ratio_tuned": 1.2,
@@ -289,9 +288,8 @@ def describe_results(result: dict, out_dir: Path, loads=TARGET_LOADS, params=Non
 
 def _policy_dt(run) -> float:
     """Physics step [s] a policy's env ran at (its run's config; the default without)."""
+    from agents.rl.train import env_kwargs_of, read_run_config
     from piezo_env.task import PiezoLegsConfig
-
-    from .train import env_kwargs_of, read_run_config
 
     if run is None or not (Path(run) / "config.yaml").is_file():
         return PiezoLegsConfig().dt
@@ -368,7 +366,7 @@ def handover_figure(path: Path, descs: list[dict], load: float, direction: str) 
            and x["name"] != "optimised"]
     if not sel:
         return None
-    from .plots import _plt
+    from agents.evaluation.plots import _plt
 
     plt = _plt()
     fig, axes = plt.subplots(2, len(sel), figsize=(3.6 * len(sel), 5.2), squeeze=False,
@@ -443,7 +441,7 @@ def _json(x):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m agents.analysis",
+    ap = argparse.ArgumentParser(prog="python -m agents.evaluation.analysis",
                                  description=__doc__.splitlines()[0])
     ap.add_argument("results", type=Path, help="a piezo-eval output folder")
     ap.add_argument("--loads", default="0,2,4,6", help="loads described [N], comma list")

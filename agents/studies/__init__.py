@@ -1,0 +1,1 @@
+"""One-off studies, each a single script (``python -m agents.studies.NAME``)."""
