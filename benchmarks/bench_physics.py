@@ -14,12 +14,13 @@ import time
 
 import numpy as np
 
-from piezo_env.calibrate import calibrated_params
-from piezo_env.physics import DEFAULT_DT, Trapezoid, motor_model
+from piezo_env.physics import DEFAULT_DT, Trapezoid, motor_tables
+from piezo_env.physics.backends.numpy_backend import step
+from piezo_env.physics.params import calibrated_params
 
 
 def bench(n_motors: int, sim_time: float, dt: float = DEFAULT_DT, friction: str = "slip"):
-    model = motor_model(calibrated_params(), dt, friction)
+    model = motor_tables(calibrated_params(), dt, friction)
     cond = model.conditions(n_motors, load=np.linspace(0, 6, n_motors))
     state = model.initial_state(n_motors)
     drive = Trapezoid()
@@ -28,7 +29,7 @@ def bench(n_motors: int, sim_time: float, dt: float = DEFAULT_DT, friction: str 
     v = np.broadcast_to(volts[:, None, :], (n + 1, n_motors, 8))
     t0 = time.perf_counter()
     for k in range(n):
-        state, _ = model.step(state, v[k], v[k + 1], cond)
+        state, _ = step(model, state, v[k], v[k + 1], cond)
     wall = time.perf_counter() - t0
     return {
         "n_motors": n_motors,

@@ -15,17 +15,19 @@ from __future__ import annotations
 import argparse
 import json
 from dataclasses import dataclass, field
-from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 import scipy.optimize
 
 from .physics.drives import Trapezoid
-from .physics.params import TABLE1, MotorParams
+from .physics.params import (
+    CALIBRATION_FILE,
+    TABLE1,
+    MotorParams,
+)
 from .physics.simulate import DEFAULT_DT, simulate
 
-DATA_FILE = Path(__file__).with_name("data") / "calibrated.json"
+DATA_FILE = CALIBRATION_FILE
 FITTED = ("actuation_scale", "friction_slope_lift", "friction_slope_lower")
 
 
@@ -83,26 +85,6 @@ def fit(data: LoadSpeedData = PAPER_DATA, base: MotorParams = TABLE1, *,
         "dt_s": dt,
         "drive": "paper trapezoid: 24 V, 925 Hz, 90 deg, quarter ramps",
     }
-
-
-def params_from_record(record: dict, base: MotorParams = TABLE1) -> MotorParams:
-    """The calibrated MotorParams of a fit record, with provenance notes."""
-    note = (f"least squares to {record['data']['source']}, loads "
-            f"{record['data']['lift_load'][0]}-{record['data']['lift_load'][-1]} N; "
-            f"rms residual {record['rms_residual_mm_per_s']:.3f} mm/s")
-    prov = tuple((k, note) for k in record["values"])
-    return base.replace(**record["values"], name="calibrated", provenance=prov)
-
-
-@lru_cache(maxsize=1)
-def calibration_record() -> dict:
-    """The stored calibration record (values, data, residuals)."""
-    return json.loads(DATA_FILE.read_text())
-
-
-def calibrated_params() -> MotorParams:
-    """The default parameter set: Table 1 with the stored calibrated values."""
-    return params_from_record(calibration_record())
 
 
 def main(argv=None) -> None:

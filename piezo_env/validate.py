@@ -35,11 +35,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .calibrate import PAPER_DATA, calibrated_params, calibration_record
+from .calibrate import PAPER_DATA
+from .physics.backends import get_backend
 from .physics.drives import PAPER_TRAPEZOID
 from .physics.element import LegFEM
-from .physics.motor import motor_model
-from .physics.params import TABLE1, MotorParams
+from .physics.kernel import motor_tables
+from .physics.params import TABLE1, MotorParams, calibrated_params, calibration_record
 from .physics.reduction import discretise, reduce_leg
 from .physics.simulate import DEFAULT_DT, simulate
 
@@ -227,7 +228,8 @@ def stall_load(params: MotorParams, loads, speeds, *, rounds=2, points=9,
 
 
 def energy_balance(params: MotorParams, loads, *, direction="lift", friction="slip",
-                   dt=DEFAULT_DT, warm_cycles=10, cycles=10, drive=PAPER_TRAPEZOID) -> dict:
+                   dt=DEFAULT_DT, warm_cycles=10, cycles=10, drive=PAPER_TRAPEZOID,
+                   backend: str | None = None) -> dict:
     """Energy bookkeeping over ``cycles`` steady cycles (after ``warm_cycles``) [J], (M,).
 
     electrical in = mechanical out L0 * dx + damping + friction + change of stored energy;
@@ -236,9 +238,11 @@ def energy_balance(params: MotorParams, loads, *, direction="lift", friction="sl
     preload's potential N z (z: the rod's normal position, from any leg in contact,
     z = a - n/k_c). For LuGre the bristle energy is not separated (it is counted in the
     friction term); whole cycles keep it and the other stored terms small.
-    ``residual_rel`` = (in - out - losses - stored change) / in.
+    ``residual_rel`` = (in - out - losses - stored change) / in. ``backend``: the physics
+    backend's name (default: the default backend).
     """
-    model = motor_model(params, float(dt), friction)
+    step = get_backend(backend).step
+    model = motor_tables(params, float(dt), friction)
     loads = np.asarray(loads, float)
     m = loads.size
     d = dataclasses.replace(drive, direction=direction)
@@ -270,7 +274,7 @@ def energy_balance(params: MotorParams, loads, *, direction="lift", friction="sl
     s0 = x0 = out = None
     for k in range(1, n_warm + n_meas + 1):
         v_next = np.broadcast_to(d.electrodes(k * dt), (m, 8))
-        state, out = model.step(state, v_prev, v_next, cond)
+        state, out = step(model, state, v_prev, v_next, cond)
         v_prev = v_next
         if k == n_warm:
             s0 = stored(state, v_prev, out.tip[..., 0], out.normal)

@@ -1,15 +1,19 @@
 """Motor parameters: Table 1 of the paper in SI units, the readings we take, and derived data.
 
 Every field is in SI units (m, kg, s, N, V, F, Pa). `TABLE1` is the raw paper set;
-`CALIBRATED` (built in :mod:`piezo_env.calibrate`) is the default for simulation and
-records what it was fitted to. See ``shared/reference/seed-notes.md`` for each reading.
+:func:`calibrated_params` (loaded here from ``piezo_env/data/calibrated.json``, fitted by
+:mod:`piezo_env.calibrate`) is the default for simulation and records what each fitted
+value was fitted to. ``docs/model.md`` gives the reading taken for each gap in the paper.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
 
 GRAVITY = 9.80665  # m/s^2, standard gravity (converts the hanging weight L0 [N] to a mass)
 
@@ -218,3 +222,44 @@ _RANGES: dict[str, tuple[float, float]] = {
 
 TABLE1 = MotorParams()
 """The paper's Table 1 with our readings for what it leaves out (raw, uncalibrated)."""
+
+
+# --------------------------------------------------------------------------- the calibrated set
+
+CALIBRATION_FILE = Path(__file__).resolve().parent.parent / "data" / "calibrated.json"
+"""The stored calibration record (``python -m piezo_env.calibrate --write`` refits it)."""
+
+
+@lru_cache(maxsize=1)
+def calibration_record() -> dict:
+    """The stored calibration record: fitted values, the data they were fitted to, the
+    residuals and the physics step (see docs/model.md, "Calibration")."""
+    return json.loads(CALIBRATION_FILE.read_text())
+
+
+def params_from_record(record: dict, base: MotorParams = TABLE1) -> MotorParams:
+    """The calibrated MotorParams of a fit record, each fitted value noting what it was
+    fitted to."""
+    note = (f"least squares to {record['data']['source']}, loads "
+            f"{record['data']['lift_load'][0]}-{record['data']['lift_load'][-1]} N; "
+            f"rms residual {record['rms_residual_mm_per_s']:.3f} mm/s")
+    prov = tuple((k, note) for k in record["values"])
+    return base.replace(**record["values"], name="calibrated", provenance=prov)
+
+
+@lru_cache(maxsize=1)
+def calibrated_params() -> MotorParams:
+    """The default parameter set: Table 1 with the stored calibrated values."""
+    return params_from_record(calibration_record())
+
+
+def resolve_params(params) -> MotorParams:
+    """A MotorParams from itself, 'calibrated' (also for None) or 'table1'."""
+    if params is None or params == "calibrated":
+        return calibrated_params()
+    if isinstance(params, MotorParams):
+        return params
+    if isinstance(params, str) and params == "table1":
+        return TABLE1
+    raise TypeError(f"params = {params!r} is invalid: it must be 'calibrated', 'table1' or a "
+                    "MotorParams (use MotorParams().replace(...) for variants)")

@@ -7,13 +7,18 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from .drives import PeriodicDrive, Trapezoid, electrodes_to_channels
-from .motor import MotorState, StepOutputs, motor_model
-from .params import MotorParams
+from .kernel import MotorState, StepOutputs, motor_tables
+from .params import MotorParams, resolve_params
+from .rollout import CHUNK_STEPS, rollout, voltage_chunks
+
+__all__ = ["DEFAULT_DT", "SimResult", "simulate"]
 
 DEFAULT_DT = 12.5e-6
 """Default physics step [s]: halving it changes the mean rod speed by < 1 % (tests)."""
@@ -36,6 +41,8 @@ class SimResult:
             raise AttributeError(name) from None
 
     def _last_cycles(self, cycles: int) -> np.ndarray:
+        if isinstance(cycles, bool) or not isinstance(cycles, (int, np.integer)) or cycles < 1:
+            raise ValueError(f"cycles = {cycles!r} is invalid: it must be an integer >= 1")
         period = 1.0 / self.drive.frequency
         t_end = self.t[-1]
         sel = self.t > t_end - cycles * period + 1e-12
@@ -47,6 +54,9 @@ class SimResult:
         """Mean rod velocity over the last ``cycles`` drive cycles [m/s], (M,)."""
         sel = self._last_cycles(cycles)
         t = self.t[sel]
+        if t.size < 2:
+            raise ValueError("the run records fewer than two samples in those cycles; "
+                             "use a smaller record_every")
         x = self.outputs.rod_x[sel]
         return (x[-1] - x[0]) / (t[-1] - t[0])
 
@@ -65,68 +75,104 @@ class SimResult:
         return getattr(self.outputs, field)[self._last_cycles(cycles)].mean(axis=0)
 
 
+RECORD_LIMIT_BYTES = 2 * 2**30
+"""Largest recording :func:`simulate` keeps in memory [bytes]; more raises up front."""
+
+_FIELD_SIZES = {"tip": 8, "normal": 4, "friction": 4, "slip": 4, "charge": 8, "current": 8}
+
+
 def simulate(
-    params: MotorParams | None = None,
+    params: MotorParams | str | None = None,
     drive: PeriodicDrive | None = None,
     load=0.0,
     duration: float = 0.02,
     *,
     n_motors: int | None = None,
-    direction: str | None = None,
+    direction: Literal["lift", "lower"] | None = None,
     friction: str = "slip",
     dt: float = DEFAULT_DT,
     record_every: int = 1,
-    electrodes=None,
+    electrodes: Callable[[float], np.ndarray] | None = None,
+    backend: str | None = None,
 ) -> SimResult:
     """Simulate motors under one drive.
 
-    params: motor parameters (default: the calibrated set). drive: a periodic drive
-    (default: the paper's trapezoid). load: hanging weight L0 [N], scalar or (M,).
-    duration [s]. direction: friction slope set, default the drive's direction.
-    dt: physics step [s]. record_every: keep every k-th step. electrodes: optional
-    callable t [s] -> electrode voltages [V], (M, 8) per motor or (8,) for all, which
-    overrides the drive (the drive's frequency still sets the cycle length of results).
+    params: motor parameters, 'calibrated' (the default) or 'table1'. drive: a periodic
+    drive (default: the paper's trapezoid). load: hanging weight L0 [N], scalar or (M,).
+    duration [s], at least one step. n_motors: M when the load is a scalar. direction:
+    friction slope set, default the drive's direction. friction: the law's name. dt:
+    physics step [s]. record_every: keep every k-th step (1 <= k <= steps). electrodes:
+    optional callable t [s] -> electrode voltages [V], (M, 8) per motor or (8,) for all,
+    which overrides the drive (the drive's frequency still sets the cycle length of
+    results). backend: physics backend name (see :mod:`piezo_env.physics.backends`).
+    Bad input raises ValueError or TypeError naming the argument, before any work.
     """
-    if params is None:
-        from piezo_env.calibrate import calibrated_params
-
-        params = calibrated_params()
+    params = resolve_params(params)
     drive = Trapezoid() if drive is None else drive
-    if not (np.isfinite(duration) and 0 < duration <= 100):
-        raise ValueError(f"duration = {duration!r} s is outside the allowed range (0, 100]")
-    if int(record_every) < 1:
-        raise ValueError(f"record_every must be >= 1, got {record_every!r}")
-    load_arr = np.atleast_1d(np.asarray(load, float))
-    m = int(n_motors or load_arr.size)
-    if load_arr.ndim != 1 or load_arr.size not in (1, m):
-        raise ValueError(f"load must be a scalar or have shape ({m},), got {load_arr.shape}")
-    model = motor_model(params, float(dt), friction)
-    cond = model.conditions(m, load_arr if load_arr.size == m else load_arr[0],
-                            direction or drive.direction)
-    state = model.initial_state(m)
+    if not isinstance(drive, PeriodicDrive):
+        raise TypeError(f"drive = {drive!r} is invalid: it must be a PeriodicDrive (e.g. "
+                        "Trapezoid(), Sinusoid(), WaveformTable(...)) or None")
+    if electrodes is not None and not callable(electrodes):
+        raise TypeError("electrodes must be None or a callable t [s] -> electrode voltages "
+                        f"(M, 8) or (8,) [V], got {type(electrodes).__name__}")
+    dt = _real("dt", dt, 1e-8, 1e-2)
+    duration = _real("duration", duration, 0.0, 100.0)
     n_steps = int(round(duration / dt))
-    volt = electrodes or (lambda t: np.broadcast_to(drive.electrodes(t), (m, 8)))
-    v_prev = _voltages(volt(0.0), m)
-    rec_t, rec = [], []
-    for k in range(1, n_steps + 1):  # time loop; motors are batched inside step
-        t = k * dt
-        v_next = _voltages(volt(t), m)
-        state, out = model.step(state, v_prev, v_next, cond)
-        v_prev = v_next
-        if k % record_every == 0:
-            rec_t.append(t)
-            rec.append(out)
-    outputs = StepOutputs(*(np.stack(f) for f in zip(*rec, strict=True)))
-    return SimResult(np.asarray(rec_t), outputs, drive, cond.load, state)
+    if n_steps < 1:
+        raise ValueError(f"duration = {duration!r} s is shorter than one physics step "
+                         f"dt = {dt!r} s")
+    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) \
+            or not 1 <= record_every <= n_steps:
+        raise ValueError(f"record_every = {record_every!r} is invalid: it must be an integer "
+                         f"in [1, {n_steps}] (the number of steps)")
+    try:
+        load_arr = np.atleast_1d(np.asarray(load, float))
+    except (TypeError, ValueError):
+        raise TypeError(f"load = {load!r} is invalid: it must be a number or a 1-D array "
+                        "of numbers [N]") from None
+    if load_arr.ndim != 1 or load_arr.size == 0:
+        raise ValueError(f"load must be a scalar or a non-empty 1-D array [N], got shape "
+                         f"{load_arr.shape}")
+    if n_motors is None:
+        m = load_arr.size
+    elif isinstance(n_motors, bool) or not isinstance(n_motors, (int, np.integer)) \
+            or n_motors < 1:
+        raise ValueError(f"n_motors = {n_motors!r} is invalid: it must be None or an "
+                         "integer >= 1")
+    else:
+        m = int(n_motors)
+    if load_arr.size not in (1, m):
+        raise ValueError(f"load must be a scalar or have shape ({m},), got {load_arr.shape}")
+    n_rec = n_steps // record_every
+    need = n_rec * m * 8 * (9 + sum(_FIELD_SIZES.values()))
+    if need > RECORD_LIMIT_BYTES:
+        raise ValueError(f"the recording needs {need / 2**30:.1f} GiB ({n_rec} records of "
+                         f"{m} motors), more than {RECORD_LIMIT_BYTES / 2**30:.0f} GiB: raise "
+                         "record_every, shorten the run or simulate fewer motors")
+    tables = motor_tables(params, float(dt), friction)
+    cond = tables.conditions(m, load_arr if load_arr.size == m else load_arr[0],
+                             direction or drive.direction)
+    state = tables.initial_state(m)
+    chunk = record_every * max(1, CHUNK_STEPS // record_every)  # records stay aligned
+    if electrodes is None:
+        chunks = voltage_chunks(drive.electrodes, m, n_steps, dt, chunk, vectorized=True)
+    else:
+        chunks = voltage_chunks(electrodes, m, n_steps, dt, chunk)
+    rec: list[dict] = []
+    for volts in chunks:  # bounded memory; the time loop is the backend's
+        res = rollout(tables, state, volts, cond, backend=backend, record_every=record_every)
+        state = res.state
+        if res.records:
+            rec.append(res.records)
+    outputs = StepOutputs(*(np.concatenate([r[f] for r in rec]) for f in StepOutputs._fields))
+    t = np.arange(1, n_rec + 1) * record_every * dt
+    return SimResult(t, outputs, drive, cond.load, state)
 
 
-def _voltages(v, m: int) -> np.ndarray:
-    """Electrode voltages as a checked (m, 8) array [V]."""
-    v = np.asarray(v, dtype=float)
-    if v.shape == (8,):
-        v = np.broadcast_to(v, (m, 8))
-    if v.shape != (m, 8):
-        raise ValueError(f"electrode voltages must have shape ({m}, 8) or (8,), got {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise ValueError("electrode voltages must be finite (got NaN or inf)")
-    return v
+def _real(name: str, value, lo: float, hi: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} = {value!r} is invalid: it must be a number in [{lo:g}, {hi:g}]")
+    if not (np.isfinite(value) and lo <= value <= hi) or (lo == 0.0 and value == 0.0):
+        raise ValueError(f"{name} = {value!r} is outside the allowed range "
+                         f"{'(' if lo == 0.0 else '['}{lo:g}, {hi:g}]")
+    return float(value)

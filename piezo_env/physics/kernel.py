@@ -1,4 +1,6 @@
-"""Four reduced legs and the drive rod: normal load sharing, friction, hanging weight.
+"""The motor kernel's data: precomputed tables, per-motor conditions, state and outputs.
+
+Four reduced legs and the drive rod: normal load sharing, friction, hanging weight.
 
 Geometry: all four legs stand side by side under the rod; their tips move axially (towards
 the rod, +a) and transversely (along the rod axis, +x = up, against gravity). The rollers
@@ -21,7 +23,7 @@ piecewise-linear laws the implicit step is solved exactly; for LuGre by Newton.
 Time stepping: each leg's modal oscillators are stepped exactly (matrix exponential with
 a first-order hold on voltages and tip forces); the rod velocity by the trapezoidal rule.
 All arrays carry a leading motor axis; no Python loop runs over motors, legs or modes in
-:meth:`MotorModel.step`.
+a backend's ``step``.
 """
 
 from __future__ import annotations
@@ -37,13 +39,11 @@ from .params import GRAVITY, MotorParams
 from .reduction import DiscreteLeg, ReducedLeg, discretise, reduce_leg
 
 N_LEGS = 4
-_INV_COUNT = 1.0 / np.arange(1, N_LEGS + 1)
-# running sums along a short last axis as one matrix product (x @ _PREFIX[n])[:, j] =
-# sum_{i <= j} x[:, i]: numpy's cumsum over rows of 4 or 8 costs several times more
-_PREFIX = {n: np.triu(np.ones((n, n))) for n in (N_LEGS, 2 * N_LEGS - 1, 2 * N_LEGS)}
 N_ELECTRODES = 8
 NEWTON_ITERATIONS = 8
-NEWTON_MARGIN = 1e-3  # m/s, slack on the passive slip bound in the Newton safeguard
+"""Fixed Newton count of the implicit contact step for smooth laws (every backend)."""
+NEWTON_MARGIN = 1e-3
+"""Slack on the passive slip bound in the Newton safeguard [m/s] (every backend)."""
 
 
 class Conditions(NamedTuple):
@@ -114,12 +114,14 @@ class StepOutputs(NamedTuple):
     """Power dissipated by [C] = beta [K] in the legs, mean over the step [W], (M,)."""
 
 
-class MotorModel:
-    """The precomputed reduced motor for one parameter set, physics step(s) and friction law.
+class MotorTables:
+    """The precomputed reduced motor for one parameter set, physics step(s) and friction law:
+    everything a backend's pure ``step(tables, state, v0, v1, cond, rate)`` reads, built
+    once with scipy and never changed.
 
     ``dt`` is one physics step [s], or a tuple of them (multi-rate: each motor picks its
     step per call through ``rate``, e.g. a drive cycle of fixed sample count at a
-    per-motor frequency). Build with :func:`motor_model` (cached). ``step`` is pure.
+    per-motor frequency). Build with :func:`motor_tables` (cached).
     """
 
     def __init__(self, params: MotorParams, dt, friction: str = "slip"):
@@ -151,15 +153,15 @@ class MotorModel:
         kc = params.contact_stiffness
         self.contact_step_stiffness = kc / (1.0 + kc * self.axial_step_compliance)
         """Series stiffness of contact and leg over one step [N/m], (G,)."""
-        self._cap = self.leg.clamped_capacitance.T.copy()
+        self.cap = self.leg.clamped_capacitance.T.copy()
         self.r = r = self.leg.r
         # fused maps: [q, q', V0, V1, F0] -> [s_free, tip outputs, motional charge] and
         # F1 -> the same, so one matrix product per phase of the step
         post = np.hstack([np.eye(2 * r), self.disc.out, self.disc.charge])  # (2r, 2r+5)
-        self._W = np.stack([np.vstack([d.A.T, d.BV0.T, d.BV1.T, d.BF0.T]) @ post for d in discs])
-        self._E = np.stack([d.BF1.T @ post for d in discs])
-        self._damping = self.disc.damping
-        self._damping_legs = np.tile(self._damping, N_LEGS)  # the four legs side by side
+        self.W = np.stack([np.vstack([d.A.T, d.BV0.T, d.BV1.T, d.BF0.T]) @ post for d in discs])
+        self.E = np.stack([d.BF1.T @ post for d in discs])
+        self.damping = self.disc.damping
+        self.damping_legs = np.tile(self.damping, N_LEGS)  # the four legs side by side
 
     # --- set-up helpers ---
     def conditions(
@@ -205,165 +207,6 @@ class MotorModel:
             damping_power=np.zeros(n),
         )
 
-    def _solve_newton(self, state, cond, normal, w, h, g, vn, dt):
-        """Implicit step for a smooth law: Newton on its linearisation, a fixed number of
-        times; each linear solve is closed-form over the four legs (Sherman-Morrison)."""
-        vs, z = state.slip, state.friction_z
-        for _ in range(NEWTON_ITERATIONS):  # fixed count, vectorised over motors and legs
-            mu, dmu, _ = self.law(vs, z, dt, cond.friction)
-            c = normal * dmu
-            den = 1.0 + c * h
-            alpha = (normal * (mu - dmu * vs) + c * w) / den
-            gamma = c / den
-            v_new = (vn + g * (alpha.sum(axis=1) - cond.load)) / (1.0 + g * gamma.sum(axis=1))
-            # safeguard: a passive contact cannot slip faster than the free slip w - v
-            # (plus a margin for bristle relaxation); keeps Newton off far, folded branches
-            free = w - v_new[:, None]
-            fric = alpha - gamma * v_new[:, None]
-            vs = w - h * fric - v_new[:, None]
-            guess = np.minimum(np.maximum(vs, np.minimum(free, 0.0) - NEWTON_MARGIN),
-                               np.maximum(free, 0.0) + NEWTON_MARGIN)
-            vs_lin, vs = vs, guess
-        _, _, z_new = self.law(vs_lin, z, dt, cond.friction)
-        return v_new, fric, vs_lin, z_new
-
-    # --- the step ---
-    def step(
-        self,
-        state: MotorState,
-        v0: np.ndarray,
-        v1: np.ndarray,
-        cond: Conditions,
-        rate: np.ndarray | None = None,
-    ) -> tuple[MotorState, StepOutputs]:
-        """Advance M motors by one physics step. v0, v1: electrode voltages [V] at the
-        start and end of the step, (M, 8), linear in between. rate: (M,) indices into
-        ``dts`` (multi-rate models), None for ``dts[0]`` for every motor."""
-        m = state.rod_x.shape[0]
-        r2 = 2 * self.r
-        act = cond.actuation.reshape(m, 1)
-        x_in = np.concatenate(
-            [
-                state.legs.reshape(m * N_LEGS, r2),
-                (v0 * act).reshape(m * N_LEGS, 2),
-                (v1 * act).reshape(m * N_LEGS, 2),
-                state.forces.reshape(m * N_LEGS, 2),
-            ],
-            axis=1,
-        )
-        if rate is None:
-            dt, k, h = self.dt, self.contact_step_stiffness[0], self.transverse_step_mobility[0]
-            dtc = dt
-            E = self._E[0]
-            y = x_in @ self._W[0]
-        else:
-            dt = self.dts[rate]
-            k = self.contact_step_stiffness[rate][:, None]
-            h = self.transverse_step_mobility[rate][:, None]
-            dtc = dt[:, None]
-            E = self._E[rate]
-            y = (x_in.reshape(m, N_LEGS, -1) @ self._W[rate]).reshape(m * N_LEGS, -1)
-        # prediction of the legs without this step's end forces (start forces known)
-        a_free = y[:, r2].reshape(m, N_LEGS)
-        w = y[:, r2 + 2].reshape(m, N_LEGS)
-        # normal load sharing at the step end, sum_i k (a_i - z)^+ = N, solved exactly by
-        # the sorted-prefix rule
-        srt = np.sort(a_free, axis=1)[:, ::-1]
-        zc = (srt @ _PREFIX[N_LEGS] - cond.preload[:, None] / k) * _INV_COUNT
-        count = (srt > zc).sum(axis=1)
-        z_rod = zc[_rows(m), np.maximum(count - 1, 0)]
-        normal = np.maximum(a_free - z_rod[:, None], 0.0)
-        normal *= k
-        # friction, implicit in the end-of-step slip velocity; the rod integrates the mean
-        # of the start and end forces (trapezoidal), so its known half goes into v_half
-        g = (0.5 * dt) / cond.mass
-        v_half = state.rod_v - g * (state.forces[..., 1].sum(axis=1) + cond.load)
-        if self.law.piecewise_linear:
-            v_new, fric = _solve_saturated(self.law, cond, normal, w, h, g, v_half)
-            vs = w - h * fric - v_new[:, None]
-            z_new = state.friction_z
-        else:
-            v_new, fric, vs, z_new = self._solve_newton(state, cond, normal, w, h, g, v_half, dtc)
-        # legs take the end-of-step contact forces
-        forces = np.empty((m, N_LEGS, 2))
-        forces[..., 0] = -normal
-        forces[..., 1] = -fric
-        if rate is None:
-            y += forces.reshape(m * N_LEGS, 2) @ E
-        else:
-            y += (forces @ E).reshape(m * N_LEGS, -1)
-        legs = y[:, :r2].reshape(m, N_LEGS, r2)
-        tip_o = y[:, r2 : r2 + 3].reshape(m, N_LEGS, 3)
-        x_new = state.rod_x + 0.5 * dt * (state.rod_v + v_new)
-        # electrodes: Q = C_clamped V + P^T q (eq. 19)
-        charge = (v1.reshape(m * N_LEGS, 2) @ self._cap).reshape(m, N_ELECTRODES)
-        charge += act * y[:, r2 + 3 :].reshape(m, N_ELECTRODES)
-        current = (charge - state.charge) / dtc
-        p_el = 0.5 * np.einsum("ij,ij->i", v0 + v1, current)
-        qd = y[:, self.r : r2].reshape(m, N_LEGS * self.r)
-        p_damp_end = np.einsum("ij,ij,j->i", qd, qd, self._damping_legs)
-        p_damp = 0.5 * (state.damping_power + p_damp_end)
-        new_state = MotorState(legs, x_new, v_new, z_new, vs, charge, forces, p_damp_end)
-        out = StepOutputs(
-            rod_x=x_new,
-            rod_v=v_new,
-            tip=tip_o[..., :2],
-            tip_velocity=tip_o[..., 2],
-            normal=normal,
-            friction=fric,
-            slip=vs,
-            charge=charge,
-            current=current,
-            electrical_power=p_el,
-            mechanical_power=cond.load * v_new,
-            friction_power=np.einsum("ij,ij->i", fric, vs),
-            damping_power=p_damp,
-        )
-        return new_state, out
-
-
-@lru_cache(maxsize=64)
-def _rows(m: int) -> np.ndarray:
-    return np.arange(m)
-
-
-def _solve_saturated(law, cond, normal, w, h, g, vn):
-    """Exact implicit step for mu = clip(k v_s, -mu_max, mu_max).
-
-    Given the rod's end velocity v, each leg's slip solves u + h n mu(u) = w - v, so its
-    friction is f_i(v) = n_i mu_max clip((w_i - v) / B_i, -1, 1), B_i = (mu_max/k)(1 + h n_i k).
-    The rod balance rho(v) = v - vn - g (sum_i f_i(v) - L0) = 0 is then piecewise linear and
-    increasing in v: evaluate it at the 8 breakpoints w_i +/- B_i and interpolate.
-    """
-    k, mu_max = law.band(cond.friction)
-    m = normal.shape[0]
-    fmax = normal * mu_max
-    half = (mu_max / k) * (1.0 + (h * k) * normal)
-    # breakpoints and the change of rho's slope at each (+ entering, - leaving the band)
-    dslope = fmax / half
-    dslope *= g[:, None]
-    bp_all = np.concatenate([w - half, w + half], axis=1)  # (M, 8)
-    d_all = np.concatenate([dslope, -dslope], axis=1)
-    order = np.argsort(bp_all, axis=1)
-    idx = (order + _rows(m)[:, None] * 8).ravel()
-    bp = bp_all.ravel()[idx].reshape(m, 8)
-    slope = d_all.ravel()[idx].reshape(m, 8) @ _PREFIX[8]
-    slope += 1.0  # slope of rho right of each breakpoint
-    r = np.empty_like(bp)
-    r[:, 0] = bp[:, 0] - vn - g * (fmax.sum(axis=1) - cond.load)  # all legs at +fmax
-    r[:, 1:] = (slope[:, :-1] * np.diff(bp, axis=1)) @ _PREFIX[7]
-    r[:, 1:] += r[:, :1]
-    j = (r < 0.0).sum(axis=1)  # breakpoints below the root
-    jl = np.maximum(j - 1, 0) + _rows(m) * 8
-    s_lo = slope.ravel()[jl]
-    s_lo[j == 0] = 1.0  # slope 1 left of the first breakpoint
-    v = bp.ravel()[jl] - r.ravel()[jl] / s_lo  # rho is linear with slope s_lo right of b_lo
-    u = w - v[:, None]
-    u /= half
-    fric = fmax * np.minimum(np.maximum(u, -1.0), 1.0)
-    return v, fric
-
-
 def _per_motor(name: str, value, n: int, lo: float, hi: float) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
@@ -374,7 +217,8 @@ def _per_motor(name: str, value, n: int, lo: float, hi: float) -> np.ndarray:
     return arr
 
 
+
 @lru_cache(maxsize=32)
-def motor_model(params: MotorParams, dt, friction: str = "slip") -> MotorModel:
-    """Cached :class:`MotorModel` for (params, dt, friction); dt: a step or a tuple [s]."""
-    return MotorModel(params, dt, friction)
+def motor_tables(params: MotorParams, dt, friction: str = "slip") -> MotorTables:
+    """Cached :class:`MotorTables` for (params, dt, friction); dt: a step or a tuple [s]."""
+    return MotorTables(params, dt, friction)

@@ -1,0 +1,261 @@
+"""The batched core: N motors in lockstep under one config and one task; no gymnasium.
+
+:class:`PiezoLegsCore` owns the physics (kernel tables, a backend picked by name, the state),
+the driver (:mod:`piezo_env.physics.driver`), the sensors and each motor's generator for
+resets; the task (:mod:`piezo_env.tasks`) says what is drawn, observed, rewarded and when an
+episode ends. Actions in; observations, rewards, terminations, truncations and per-motor
+info arrays out. The single env (N = 1), the native vector env and the SB3 VecEnv only add
+their API's autoreset and info conventions on top, so they give identical trajectories.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .config import RANDOMIZATION, PiezoLegsConfig, check_options
+from .physics.drives import CHANNEL_OF_ELECTRODE
+from .physics.kernel import Conditions, MotorState, motor_tables
+from .physics.rollout import rollout
+from .physics.sensors import counter_normal
+from .tasks import make_task
+
+__all__ = ["PiezoLegsCore", "StepRecord"]
+
+
+class StepRecord(NamedTuple):
+    """What one env step did, per motor, for the task's reward and info."""
+
+    duration: float | np.ndarray
+    """Simulated time of the step [s], scalar or (N,)."""
+    rod_speed: np.ndarray
+    """Mean rod velocity over the step, up positive [m/s], (N,)."""
+    energy: np.ndarray
+    """Electrical energy drawn over the step [J], (N,)."""
+    clipped: np.ndarray
+    """Volts the driver limits cut off, (N,)."""
+    frequency: np.ndarray | None
+    """Drive-cycle frequency [Hz] (waveform mode), (N,), else None."""
+
+
+class PiezoLegsCore:
+    """N PiezoLEGS motors stepped in lockstep, with per-motor generators for resets.
+
+    ``rngs[i]`` is sub-env i's ``np.random.Generator`` (the front-ends seed it). The step
+    path is vectorised over motors; only resets loop over the motors being reset.
+    """
+
+    def __init__(self, config: PiezoLegsConfig, num_envs: int = 1,
+                 max_episode_steps: int | None = None):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
+                or num_envs < 1:
+            raise ValueError(f"num_envs = {num_envs!r} is invalid: it must be an integer >= 1")
+        if max_episode_steps is not None and (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, (int, np.integer))
+            or max_episode_steps < 1
+        ):
+            raise ValueError(
+                f"max_episode_steps = {max_episode_steps!r} is invalid: it must be None or an "
+                "integer >= 1"
+            )
+        self.config = c = config
+        self.num_envs = n = int(num_envs)
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self.rngs: list[np.random.Generator | None] = [None] * n
+        self.waveform = c.action_mode == "waveform"
+        self.n_out = 8 if c.action_mode == "electrodes" else 4
+        self.action_dim = c.action_dim
+        self.task = make_task(c)
+        self.obs_dim = len(self.task.observation_names)
+        self.player = c.player()
+        if self.waveform:
+            self.episode_steps = None
+        else:
+            self.episode_steps = max(1, math.ceil(c.episode_duration / c.control_period - 1e-9))
+        self._build_model()
+        self.cond = self._conditions(n)
+        self.state = self.model.initial_state(n)
+        z = np.zeros
+        self.u = z((n, self.n_out))  # driver output voltages now [V]
+        self.prev_action = z((n, self.action_dim))
+        self.t = z(n)
+        self.steps = z(n, np.int64)
+        self.x_meas = z(n)
+        self.v_meas = z(n)
+        self.tip = z((n, 4, 2))
+        self.normal = z((n, 4))
+        self.friction = z((n, 4))
+        self.noise_key = z(n, np.uint64)
+
+    # --- construction and pickling ---
+    def _build_model(self):
+        c = self.config
+        if self.waveform:
+            dts = tuple(self.player.step_durations.tolist())
+            self.model = motor_tables(c.motor_params, dts, c.friction)
+        else:
+            self.model = motor_tables(c.motor_params, c.dt, c.friction)
+
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d.pop("model")
+        return d
+
+    def __setstate__(self, d):
+        self.__dict__.update(d)
+        self._build_model()
+
+    def _conditions(self, n, load=0.0, preload=None, friction_scale=1.0, actuation=1.0):
+        c = self.model.conditions(n, load=load, direction=self.config.direction,
+                                  preload=preload, friction_scale=friction_scale,
+                                  actuation=actuation)
+        f = c.friction._replace(slope=c.friction.slope.copy(), mu_max=c.friction.mu_max.copy(),
+                                scale=c.friction.scale.copy())
+        return Conditions(c.load.copy(), c.preload.copy(), c.mass.copy(), f,
+                          c.actuation.copy())
+
+    def _action_of_rest(self) -> np.ndarray:
+        """The action that holds the reset voltages (0 V, clipped into the range)."""
+        c = self.config
+        a0 = np.clip((0.0 - c.voltage_min) / (0.5 * (c.voltage_max - c.voltage_min)) - 1.0,
+                     -1.0, 1.0)
+        a = np.full(self.action_dim, a0)
+        if self.waveform:
+            a[0] = -1.0
+        return a
+
+    # --- reset ---
+    def reset(self, idx=None, options: dict | None = None) -> dict[str, np.ndarray]:
+        """Reset the motors ``idx`` (all if None) from their generators; returns the reset
+        info arrays over those motors."""
+        c = self.config
+        idx = np.arange(self.num_envs) if idx is None else np.asarray(idx, np.intp)
+        override = check_options(options)
+        k = idx.size
+        loads = np.empty(k)
+        pre = np.full(k, c.motor_params.preload)
+        fscale = np.ones(k)
+        act = np.ones(k)
+        keys = np.zeros(k, np.uint64)
+        for j, i in enumerate(idx.tolist()):  # draws from each motor's own generator
+            rng = self.rngs[i]
+            if rng is None:
+                from gymnasium.utils import seeding
+
+                rng = self.rngs[i] = seeding.np_random()[0]
+            if "load" in override:
+                loads[j] = override["load"]
+            else:
+                loads[j] = self.task.reset_load(rng)
+            if c.randomize:
+                fscale[j] = rng.uniform(*RANDOMIZATION["friction_scale"])
+                pre[j] *= rng.uniform(*RANDOMIZATION["preload"])
+                act[j] = rng.uniform(*RANDOMIZATION["actuation"])
+            if c.position_noise > 0.0:
+                keys[j] = rng.integers(0, 2**63, dtype=np.uint64)
+        new = self._conditions(k, loads, pre, fscale, act)
+        cond = self.cond
+        for full, part in ((cond.load, new.load), (cond.preload, new.preload),
+                           (cond.mass, new.mass), (cond.actuation, new.actuation),
+                           *zip(cond.friction, new.friction, strict=True)):
+            full[idx] = part
+        init = self.model.initial_state(k)
+        self.state = MotorState(*(f.copy() for f in self.state))
+        for full, part in zip(self.state, init, strict=True):
+            full[idx] = part
+        # copy before writing, so arrays handed out earlier (obs, info) never change
+        for name in ("u", "prev_action", "t", "steps", "noise_key", "x_meas", "v_meas", "tip",
+                     "normal", "friction"):
+            setattr(self, name, getattr(self, name).copy())
+        self.u[idx] = 0.0
+        self.prev_action[idx] = self._action_of_rest()
+        self.t[idx] = 0.0
+        self.steps[idx] = 0
+        self.noise_key[idx] = keys
+        self.x_meas[idx] = self._noise(idx)
+        self.v_meas[idx] = 0.0
+        self.tip[idx] = 0.0
+        self.normal[idx] = 0.0
+        self.friction[idx] = 0.0
+        return {
+            "load_n": cond.load[idx].copy(),
+            "preload_n": cond.preload[idx].copy(),
+            "friction_scale": cond.friction.scale[idx, 0].copy(),
+            "actuation": cond.actuation[idx, 0, 0].copy(),
+        }
+
+    def _noise(self, idx=None) -> np.ndarray:
+        """Sensor noise [m] of motors idx (all if None) at their current step index."""
+        s = self.config.position_noise
+        if s == 0.0:
+            return np.zeros(self.num_envs if idx is None else len(idx))
+        if idx is None:
+            return s * counter_normal(self.noise_key, self.steps)
+        return s * counter_normal(self.noise_key[idx], self.steps[idx])
+
+    # --- actions ---
+    def check_actions(self, actions, shape) -> np.ndarray:
+        """Actions as float64 in [-1, 1]; NaN/inf or a wrong shape: ValueError."""
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"action {actions!r} is not a numeric array: {e}") from None
+        if a.shape != shape:
+            raise ValueError(f"action must have shape {shape}, got {a.shape}")
+        if not np.isfinite(a).all():
+            where = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+            raise ValueError(f"action must be finite: NaN or inf at index {where} "
+                             f"(value {a[where]!r})")
+        return np.clip(a, -1.0, 1.0)
+
+    # --- the step ---
+    def step(self, a: np.ndarray):
+        """Advance every motor by one env step with checked actions a (N, A) in [-1, 1].
+
+        Returns (obs (N, D) float32, reward (N,), terminated (N,), truncated (N,), info
+        dict of (N, ...) arrays)."""
+        x0 = self.state.rod_x
+        if self.waveform:
+            volts, level, clipped = self.player.play(a, self.u)
+            freq = self.player.grid[level]
+            duration = 1.0 / freq
+            rate = level
+        else:
+            volts, u1, clipped = self.player.play(a, self.u)
+            freq, rate, duration = None, None, self.config.control_period
+        if self.n_out == 4:  # channels feed the electrodes by the motor's wiring
+            elec = volts[..., CHANNEL_OF_ELECTRODE]
+        else:
+            elec = volts
+        res = rollout(self.model, self.state, elec, self.cond, backend=self.config.backend,
+                      rate=rate)
+        self.state = st = res.state
+        self.u = volts[-1] if self.waveform else u1
+        out = res.last
+        self.tip, self.normal, self.friction = out.tip, out.normal, out.friction
+        self.prev_action = a
+        self.t = self.t + duration
+        self.steps = self.steps + 1
+        x_meas = st.rod_x + self._noise()
+        self.v_meas = (x_meas - self.x_meas) / duration
+        self.x_meas = x_meas
+        rec = StepRecord(duration, (st.rod_x - x0) / duration, res.energy, clipped, freq)
+        reward, reward_info = self.task.reward(self, rec)
+        terminated = self.task.terminated(self)
+        truncated = self.task.truncated(self)
+        if self.max_episode_steps is not None:
+            truncated = truncated | (self.steps >= self.max_episode_steps)
+        info = self.task.step_info(self, rec, reward_info)
+        return self.observe(), reward, terminated, truncated, info
+
+    # --- observation ---
+    def observe(self) -> np.ndarray:
+        """Observations of all motors, (N, D) float32 (the task's observation table)."""
+        return self.task.observe(self)
+
+    def electrode_voltages(self) -> np.ndarray:
+        """Present electrode voltages [V], (N, 8)."""
+        return self.u[:, CHANNEL_OF_ELECTRODE] if self.n_out == 4 else self.u

@@ -1,0 +1,20 @@
+"""Tasks: what an episode asks of the motor (reset draws, observation, reward, ends).
+
+:data:`TASKS` maps a task's name (the env keyword ``task``) to its class; adding a task is
+one module with a :class:`~piezo_env.tasks.base.Task` subclass plus one line here.
+"""
+
+from __future__ import annotations
+
+from .base import ObsField, Task
+from .speed import SpeedTask
+
+__all__ = ["TASKS", "ObsField", "Task", "SpeedTask", "make_task"]
+
+TASKS: dict[str, type[Task]] = {"speed": SpeedTask}
+"""Task name -> class."""
+
+
+def make_task(config) -> Task:
+    """The task a config names."""
+    return TASKS[config.task](config)

@@ -1,0 +1,107 @@
+"""The task interface: what an episode asks of the motor, apart from the physics.
+
+A :class:`Task` (in the style of MuJoCo v5 and gym-electric-motor) says what is drawn at
+reset, what is observed (one table of :class:`ObsField` rows: name, unit, bounds and how
+to read it), the reward as ``(reward, reward_info)``, when an episode terminates or is
+truncated, and the metrics it reports. The batched core (:mod:`piezo_env.core`) owns the
+physics, the driver and the sensors and calls the task; a task never steps the physics.
+Every method works on all N motors at once.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from ..config import PiezoLegsConfig
+    from ..core import PiezoLegsCore, StepRecord
+
+__all__ = ["ObsField", "Task"]
+
+
+class ObsField(NamedTuple):
+    """One block of the observation: ``size`` entries read by ``read(core)`` -> (N, size)."""
+
+    name: str
+    """Name (entries of a block of size > 1 are numbered name_1 ... name_size)."""
+    unit: str
+    """Unit of the observed value ('-' for dimensionless)."""
+    low: float
+    """Lower bound: the reading saturates there."""
+    high: float
+    """Upper bound."""
+    read: Callable[[Any], np.ndarray]
+    """core -> values (N, size) or (N,) in ``unit``."""
+    size: int = 1
+
+
+class Task(ABC):
+    """Base of the tasks; subclasses set ``name`` and register in :data:`TASKS`."""
+
+    name: str = ""
+    step_info_keys: tuple[str, ...] = ()
+    """Keys of the step info every step returns (front-ends rely on them)."""
+
+    def __init__(self, config: PiezoLegsConfig):
+        self.config = config
+        self.fields = self.observation_spec()
+        lo, hi = [], []
+        for f in self.fields:
+            lo += [f.low] * f.size
+            hi += [f.high] * f.size
+        self._lo = np.asarray(lo, np.float32)
+        self._hi = np.asarray(hi, np.float32)
+
+    # --- observation ---
+    @abstractmethod
+    def observation_spec(self) -> tuple[ObsField, ...]:
+        """The observation's blocks, in order."""
+
+    @property
+    def observation_names(self) -> tuple[str, ...]:
+        """Name of every observation entry, in order."""
+        out = []
+        for f in self.fields:
+            out += [f.name] if f.size == 1 else [f"{f.name}_{k}" for k in range(1, f.size + 1)]
+        return tuple(out)
+
+    def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) of one observation, float32."""
+        return self._lo.copy(), self._hi.copy()
+
+    def observe(self, core: PiezoLegsCore) -> np.ndarray:
+        """Observations of all motors, (N, D) float32, clipped to the bounds."""
+        obs = np.empty((core.num_envs, self._lo.size), np.float32)
+        j = 0
+        for f in self.fields:
+            obs[:, j:j + f.size] = np.reshape(f.read(core), (core.num_envs, f.size))
+            j += f.size
+        return np.clip(obs, self._lo, self._hi, out=obs)
+
+    # --- episode ---
+    @abstractmethod
+    def reset_load(self, rng: np.random.Generator) -> float:
+        """The hanging weight L0 [N] of a new episode (no reset option given)."""
+
+    @abstractmethod
+    def reward(self, core: PiezoLegsCore, rec: StepRecord) -> tuple[np.ndarray, dict]:
+        """(reward (N,), reward_info: its parts, name -> (N,)) of the step just taken."""
+
+    @abstractmethod
+    def terminated(self, core: PiezoLegsCore) -> np.ndarray:
+        """(N,) bool: the episode reached a terminal state."""
+
+    def truncated(self, core: PiezoLegsCore) -> np.ndarray:
+        """(N,) bool: the episode's time is up (``episode_duration``)."""
+        c = self.config
+        if c.action_mode == "waveform":
+            return core.t >= c.episode_duration * (1.0 - 1e-12)
+        return core.steps >= core.episode_steps
+
+    @abstractmethod
+    def step_info(self, core: PiezoLegsCore, rec: StepRecord, reward_info: dict) -> dict:
+        """The step info, name -> (N, ...) arrays (``step_info_keys`` at least)."""
