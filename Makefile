@@ -40,9 +40,9 @@ demo: $(STAMP)
 	$(BIN)/piezo-train --config configs/ppo_quick.yaml --out runs/demo
 	$(BIN)/piezo-eval runs/demo --out runs/demo
 
-# Issue 5's experiment: three training seeds of configs/ppo_lift.yaml and one of
+# The learned-drive experiment: three training seeds of configs/ppo_lift.yaml and one of
 # configs/ppo_lower.yaml, their evaluation against every baseline in both directions, and
-# the analysis of issue 5's targets and of what the drives do; the results (CSV, JSON,
+# the analysis of the learned-drive targets and of what the drives do; the results (CSV, JSON,
 # Markdown, figures) go to results/. About 16 min on 2 cores (15 with cached baselines).
 REPRO_SEEDS ?= 0 1 2
 reproduce: $(STAMP)
@@ -55,7 +55,7 @@ reproduce: $(STAMP)
 	  runs/reproduce/lower_seed0 --loads 0:7:8 --direction both --seeds 2 --out results
 	$(BIN)/python -m agents.evaluation.analysis results
 
-# The speed ceiling of any open-loop drive under the driver limits (issue 5's evidence):
+# The speed ceiling of any open-loop drive under the driver limits (evidence on the targets):
 # the free-tip ceiling estimate and a direct optimisation of four independent channel
 # waveforms. About 5 min on 2 cores.
 bound: $(STAMP)

@@ -1,4 +1,4 @@
-# Full lifting run (issue 5; `make reproduce` trains it): PiezoLegs-v0 (channels), L0 drawn
+# Full lifting run (`make reproduce` trains it): PiezoLegs-v0 (channels), L0 drawn
 # in 0-6 N and observed, 8 M steps (~4 min on 2 cores at ~30 k steps/s).
 # The drive clock runs at 2500 Hz (16 control steps per cycle: the driver's cycle-frequency
 # cap, where the tuned trapezoid sits) and the observation is 'full' (leg tips and contact

@@ -1,4 +1,4 @@
-# Full lowering run (issue 5; `make reproduce` trains it): PiezoLegs-v0 (channels), L0 drawn
+# Full lowering run (`make reproduce` trains it): PiezoLegs-v0 (channels), L0 drawn
 # in 0-6 N and observed, 6 M steps (~3 min on 2 cores at ~30 k steps/s).
 # The drive clock runs at 2500 Hz (16 control steps per cycle: the driver's cycle-frequency
 # cap, where the tuned trapezoid sits) and the observation is 'full' (leg tips and contact

@@ -3,7 +3,7 @@
 Fitted: ``actuation_scale`` (active fraction of the stacks, scales d33) and the slip
 friction slopes ``friction_slope_lift`` and ``friction_slope_lower``. Data (default): the
 paper's experimental lines, eq. 22 (lifting, v = 5.072 - 0.64 L0 mm/s) and eq. 23 read with
-the text's trend (lowering, v = 5.223 + 0.49 L0 mm/s; see seed-notes), at L0 = 0..7 N,
+the text's trend (lowering, v = 5.223 + 0.49 L0 mm/s; see docs/model.md#friction), at L0 = 0..7 N,
 driven by the paper's trapezoid. Least squares on the speed residuals (scipy).
 
 The stored result (``piezo_env/data/calibrated.json``) holds the values, the data, the

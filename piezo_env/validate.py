@@ -16,7 +16,7 @@ paper value, source) and writes the paper's figures with matplotlib (Agg):
   central differences), leg 1 inside the unloaded motor (reduced model), and the rod.
 * ``fig11_speed_vs_load.png``: rod speed against hanging load, lifting and lowering,
   calibrated and raw sets, with eq. 22 and eq. 23 drawn (eq. 23 with the text's rising
-  trend, v = 5.223 + 0.49 L0; the printed sign dotted; see seed-notes).
+  trend, v = 5.223 + 0.49 L0; the printed sign dotted; see docs/model.md#friction).
 
 Motor numbers come from :func:`piezo_env.physics.simulate` at its default physics step,
 every load batched across motors in one call per (set, direction), 14 cycles with the

@@ -1,4 +1,4 @@
-"""What the learned drive does differently, and whether issue 5's targets are met.
+"""What the learned drive does differently, and whether the learned-drive targets are met.
 
 ``python -m agents.evaluation.analysis RESULTS_DIR [--loads 0,2,4,6] [--no-plots]``
 
@@ -6,7 +6,7 @@ Reads a piezo-eval output folder (``results.json`` and the policies' ``waveform*
 and writes beside it:
 
 * ``analysis.json``: per direction and load, the training seeds' speeds aggregated (mean,
-  spread, ratios to every baseline), the targets of issue 5 with their measured values,
+  spread, ratios to every baseline), the learned-drive targets with their measured values,
   and a description of each drive at the analysis loads (below);
 * ``analysis.md``: the same as Markdown tables (the README's Results section);
 * ``handover.png``: over one steady cycle at the plot load, the normal force each leg
@@ -52,7 +52,7 @@ TARGETS = {
     "stall_ratio_tuned": 1.15,
     "ratio_optimised_range": 1.0,
 }
-"""Issue 5's targets (ratios of the policy's measured speed or stall load)."""
+"""The learned-drive targets (ratios of the policy's measured speed or stall load)."""
 TARGET_LOADS = (0.0, 2.0, 4.0, 6.0)
 """Lifting loads of the speed targets [N]."""
 RAIL_TOL = 0.05
@@ -197,7 +197,7 @@ def seed_table(result: dict, direction: str) -> list[dict]:
 
 
 def targets(result: dict) -> list[dict]:
-    """Issue 5's targets: what each asks, the measured value (the worst seed and load),
+    """The learned-drive targets: what each asks, the measured value (the worst seed and load),
     and whether it is met."""
     out = []
 

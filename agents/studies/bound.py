@@ -1,4 +1,4 @@
-"""How fast can ANY drive lift the rod under the driver limits? Evidence for issue 5.
+"""How fast can ANY drive lift the rod under the driver limits? Evidence on the speed targets.
 
 ``python -m agents.studies.bound [--json PATH] [--budget small|full]``
 
@@ -54,10 +54,10 @@ from agents.openloop import baselines as bl
 from piezo_env.physics import DEFAULT_DT, LegFEM, MotorParams, reduce_leg
 
 LOADS = (0.0, 2.0, 4.0, 6.0)
-"""Lifting loads of issue 5's targets [N]."""
+"""Lifting loads of the learned-drive speed targets [N]."""
 DIRECTION = "lift"
 TARGET_RATIO = 1.2
-"""Issue 5's lifting target: 1.2 x the tuned trapezoid."""
+"""The lifting speed target: 1.2 x the tuned trapezoid."""
 SENSITIVITY_MAX_FREQUENCY = 5000.0
 """max_frequency of the sensitivity row [Hz]: beyond the driver limits, informative only."""
 FINE_SAMPLES = 512

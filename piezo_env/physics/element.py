@@ -5,7 +5,7 @@ displacements D^U, D^L of the upper and lower stack (electrical). Interpolation 
 u linear, v cubic, theta quadratic, with the interdependent (locking-free) shape functions
 of Friedman & Kosmatka (1993), phi = 12 EI / (kappa G A l^2); D linear (eq. 4).
 
-Readings (seed-notes):
+Readings (docs/model.md#piezoelectric-constants):
 * e-form constitutive law with eps = eps^S (clamped) and e = d c^E; the uncondensed
   stiffness carries the piezo-stiffening e^2/eps^S of each stack's mean strain, so that
   condensing D for voltage-driven electrodes (eq. 18) gives exactly the short-circuit

@@ -9,10 +9,12 @@ return the state at the end of the step, updated implicitly over dt. Every array
 (motors, legs); per-motor coefficients are (motors, 1).
 
 Laws:
-* ``slip``: the paper's slip-velocity law mu = k v_s, saturated at +/- mu_max (seed-notes);
+* ``slip``: the paper's slip-velocity law mu = k v_s, saturated at +/- mu_max;
   k differs for lifting and lowering (eq. 22/23 slopes).
 * ``coulomb``: regularised Coulomb, mu = mu_c clip(v_s / v_reg, -1, 1).
 * ``lugre``: LuGre (Canudas de Wit et al. 1995) with coefficients per newton of normal load.
+
+Readings, defaults and their provenance: docs/model.md#friction-laws.
 """
 
 from __future__ import annotations

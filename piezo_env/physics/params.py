@@ -24,7 +24,7 @@ class MotorParams:
 
     Table 1 (paper) fields: ``length``, ``width``, ``stack_height``, ``d33``,
     ``youngs_modulus``, ``density``, ``permittivity``, ``shear_modulus``.
-    The rest are readings (seed-notes) or motor data the paper does not give.
+    The rest are readings (docs/model.md) or motor data the paper does not give.
     """
 
     # --- Table 1 ---
@@ -35,14 +35,15 @@ class MotorParams:
     stack_height: float = 1.35e-3
     """h, depth of ONE stack in the bending direction [m]; the bimorph is 2h deep."""
     d33: float = 4.76e-8
-    """Effective stack strain constant [m/V]: free strain = d33 * V / L (seed-notes)."""
+    """Effective stack strain constant [m/V]: free strain = d33 * V / L
+    (docs/model.md#piezoelectric-constants)."""
     youngs_modulus: float = 63e9
     """E, short-circuit (constant-field) modulus c^E [Pa]."""
     density: float = 7600.0
     """rho [kg/m^3]."""
     permittivity: float = 5e-5
-    """Effective stack permittivity [F/m], read as the clamped eps^S (seed-notes: the
-    free reading gives k^2 = 2.9 > 1, which is unphysical)."""
+    """Effective stack permittivity [F/m], read as the clamped eps^S (the free reading
+    gives k^2 = 2.9 > 1, which is unphysical; docs/model.md#piezoelectric-constants)."""
     shear_modulus: float = 20e9
     """G [Pa]."""
     # --- readings and motor data ---
@@ -67,15 +68,16 @@ class MotorParams:
     choice (order of the leg's own axial stiffness EA/L = 1.5e8 N/m)."""
     friction_slope_lift: float = 0.0625e3 / 2.0
     """Slip-velocity friction slope k when lifting [s/m]: mu = k * v_s. Default: the
-    paper's 0.0625 per mm/s halved, since our legs share the whole N (seed-notes)."""
+    paper's 0.0625 per mm/s halved, since our legs share the whole N
+    (docs/model.md#friction)."""
     friction_slope_lower: float = 0.081e3 / 2.0
     """Slip-velocity friction slope k when lowering [s/m]."""
     friction_mu_max: float = 0.3
-    """Saturation of the friction coefficient [-] (ceramic contact; seed-notes)."""
+    """Saturation of the friction coefficient [-] (ceramic contact; docs/model.md#friction)."""
     coulomb_mu: float = 0.2
     """Kinetic coefficient of the regularised Coulomb and LuGre laws [-]."""
     coulomb_velocity: float = 1e-4
-    """Regularisation velocity of the Coulomb law (tanh) [m/s]."""
+    """Regularisation velocity of the Coulomb law (linear inside |v_s| < v_reg) [m/s]."""
     lugre_sigma0: float = 2e4
     """LuGre bristle stiffness per newton of normal load [1/m]: Canudas de Wit et al.'s
     1e5 N/m for a 1 N Coulomb force, scaled to mu_c = 0.2 of each newton of normal load."""

@@ -1,5 +1,5 @@
 """Results analysis: voltage and contact features against hand-made signals whose answers
-are known in closed form, issue 5's target checks on a synthetic result, and the whole
+are known in closed form, the learned-drive target checks on a synthetic result, and the whole
 analysis of a two-run evaluation (per-run waveform files, seed aggregation)."""
 
 from __future__ import annotations

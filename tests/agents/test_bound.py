@@ -1,4 +1,4 @@
-"""Speed bound of issue 5: the analytic kinematic bound's arithmetic, and the general
+"""Speed bound of any drive: the analytic kinematic bound's arithmetic, and the general
 four-channel drive against the baselines' evaluation path."""
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Calibration (piezo_env.calibrate): the stored fit, its provenance and its residuals.
 
 Expected values: the paper's experimental lines (eq. 22, and eq. 23 with the text's
-rising trend, seed-notes) and a fresh evaluation of the model at the stored values.
+rising trend, docs/model.md#friction) and a fresh evaluation of the model at the stored values.
 """
 
 from __future__ import annotations

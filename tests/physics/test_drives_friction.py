@@ -1,7 +1,7 @@
 """Friction laws (piezo_env.physics.friction) and drives (piezo_env.physics.drives).
 
 Expected values: the laws' defining formulas (paper eqs. 20-21 with saturation; Coulomb;
-LuGre steady state from shared/reference/anchors.md), the analytic sliding speed of a
+LuGre steady state, docs/model.md#friction-laws), the analytic sliding speed of a
 rod on static legs, and the paper's drive description (24 V, 925 Hz, 90 deg between the
 stacks, pairs in antiphase). Each test states its tolerance.
 """
@@ -40,7 +40,7 @@ def _coeffs(slope=30.0, mu_max=0.3, scale=1.0, shape=(1, 1)):
 
 
 def test_law_registry():
-    """The three laws of issue 2 are registered; an unknown name raises naming 'friction'."""
+    """The three friction laws are registered; an unknown name raises naming 'friction'."""
     assert set(LAWS) == {"slip", "coulomb", "lugre"}
     for name in LAWS:
         assert make_law(name, TABLE1).name == name
@@ -100,7 +100,7 @@ def test_coulomb_law():
 def test_lugre_steady_state():
     """LuGre at constant slip v: the bristle state converges to z = sign(v) g(v) / sigma0
     and mu to sign(v) g(v) + sigma2 v, g(v) = mu_c + (mu_s - mu_c) exp(-(v/v_s)^2)
-    (anchors.md, Canudas de Wit et al. 1995), to 1e-9 relative, for slips from 0.1 to
+    (Canudas de Wit et al. 1995), to 1e-9 relative, for slips from 0.1 to
     20 mm/s of both signs. sigma2 = 2 s/m here so the viscous term counts. Implicit Euler
     has the continuous steady state as its fixed point; its time constant is
     g / (sigma0 |v|) (24 ms at 0.1 mm/s), so 4000 steps of 0.5 ms (80 of them)."""
@@ -188,7 +188,7 @@ def test_coulomb_creep_speed():
 
 def test_paper_trapezoid_defaults():
     """The paper's drive (Figs. 3-4, text): 24 V amplitude, 925 Hz, 90 deg between the
-    stacks, the pairs in antiphase; quarter ramps (seed-notes)."""
+    stacks, the pairs in antiphase; quarter ramps (docs/model.md#drive)."""
     d = PAPER_TRAPEZOID
     assert (d.amplitude, d.frequency, d.phase_shift_deg, d.pair_shift_deg) == (24.0, 925.0,
                                                                                90.0, 180.0)

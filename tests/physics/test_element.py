@@ -134,7 +134,7 @@ def test_axial_frequencies_match_rod():
 def test_table1_first_bending_frequency_in_band(leg8):
     """Table 1 leg (L = 3.5 mm, depth 2h = 2.7 mm): first bending mode between 65 and
     85 kHz. The paper quotes about 77 kHz; the Timoshenko closed form gives 72.0 kHz
-    (seed-notes: near 72 kHz)."""
+    (docs/model.md#geometry)."""
     f1 = _bending_frequencies(leg8, 1)[0]
     assert 65e3 < f1 < 85e3
 
@@ -223,7 +223,7 @@ def test_free_tip_stroke(p, v_upper, v_lower):
 
 def test_table1_free_tip_stroke_value(leg8):
     """Table 1 numbers: 24 V on the upper stack moves the tip 1.11 um transversely
-    (seed-notes; the paper reports 1.24 um, the difference left to calibration) and
+    (docs/model.md#bending; the paper reports 1.24 um, the difference left to calibration) and
     0.571 um axially (half of 1.14 um). Tolerance 1 %."""
     axial, transverse = leg8.tip(leg8.static([24.0, 0.0]))
     assert abs(transverse) == pytest.approx(1.1107e-6, rel=0.01)

@@ -1,6 +1,6 @@
 """The motor (piezo_env.physics.motor / simulate) against the paper and against itself.
 
-Expected values: the paper's text and eqs. 22-23 (read as in shared/reference/seed-notes),
+Expected values: the paper's text and eqs. 22-23 (read as in docs/model.md#friction),
 the full FEM (Newmark) for the free leg, and conservation laws (energy, normal force).
 Each test states its tolerance and the source of the expected value.
 """
@@ -49,7 +49,7 @@ def _speeds(params: MotorParams, direction: str, loads: tuple, dt: float = DEFAU
 @pytest.mark.parametrize("direction", ["lift", "lower"])
 def test_halving_the_step_changes_speed_by_under_one_percent(direction):
     """Paper trapezoid, calibrated set, loads 0, 2, 4, 6 N: the mean rod speed at
-    dt = 12.5 us and at 6.25 us differ by less than 1 % of the speed (issue 2)."""
+    dt = 12.5 us and at 6.25 us differ by less than 1 % of the speed."""
     loads = (0.0, 2.0, 4.0, 6.0)
     v1 = _speeds(CAL, direction, loads, DEFAULT_DT)
     v2 = _speeds(CAL, direction, loads, DEFAULT_DT / 2)
@@ -99,7 +99,7 @@ def test_free_tip_rhombus_vertex_order(free_raw):
 
 def test_free_tip_transverse_amplitude_near_paper(free_raw):
     """Raw Table 1 set, free leg, steady cycle of the paper trapezoid: transverse amplitude
-    (half peak-to-peak) within 15 % of the paper's 1.24 um (issue 2). Note: the static
+    (half peak-to-peak) within 15 % of the paper's 1.24 um. Note: the static
     closed form is 1.111 um and the beta = 2e-5 s damping lags the triangular transverse
     drive by ~20 us, so the dynamic value is ~1.054 um, -15.0 %: at the edge of the band."""
     y = free_raw["tip"][free_raw["last"], 1]
@@ -127,7 +127,7 @@ def test_reduced_motor_leg_matches_free_fem_amplitude(free_raw):
 
 def test_calibrated_lifting_speed_follows_eq22():
     """Calibrated (default) set, lifting, L0 = 0..6 N: speed within 0.25 mm/s of eq. 22,
-    v = 5.072 - 0.64 L0 mm/s (issue 2)."""
+    v = 5.072 - 0.64 L0 mm/s."""
     v = _speeds(CAL, "lift", PAPER_LOADS)
     eq22 = (5.072 - 0.64 * np.array(PAPER_LOADS)) * 1e-3
     assert np.all(np.abs(v - eq22) < 0.25e-3), (v - eq22) * 1e3
@@ -136,7 +136,7 @@ def test_calibrated_lifting_speed_follows_eq22():
 def test_calibrated_lowering_speed_rises_with_load():
     """Calibrated set, lowering, L0 = 0..6 N: the rod moves down (v < 0), its speed rises
     with load at every step, and the least-squares slope is within 25 % of the 0.49 mm/s/N
-    of eq. 23 (magnitude, with the text's rising trend; seed-notes)."""
+    of eq. 23 (magnitude, with the text's rising trend; docs/model.md#friction)."""
     v = _speeds(CAL, "lower", PAPER_LOADS)
     assert np.all(v < 0.0)
     mag = -v
@@ -164,7 +164,7 @@ def test_unloaded_speed_near_kinematic_limit():
 def test_energy_balance(friction, direction):
     """Over 10 steady cycles (after 10): electrical energy in = mechanical work L0 dx +
     leg damping + contact friction + change of stored energy (leg modal, capacitive,
-    rod kinetic, contact springs, roller preload N z) within 2 % of the input (issue 2);
+    rod kinetic, contact springs, roller preload N z) within 2 % of the input;
     loads 0, 2, 4, 6 N, calibrated set. The stored change itself stays below 1 % of the
     input (whole cycles), and damping and friction dissipate (>= 0)."""
     loads = (0.0, 2.0, 4.0, 6.0)
@@ -326,7 +326,7 @@ def test_bad_simulate_arguments(kwargs, name):
 
 
 def test_run_validation_report(tmp_path):
-    """run_validation: JSON-ready, the issue's keys present, the figures written, and its
+    """run_validation: JSON-ready, the expected keys present, the figures written, and its
     numbers consistent with the requirements checked above (eq. 22 within 0.25 mm/s, lower
     slope within 25 %, energy within 2 %, amplitude within 15 % of 1.24 um, stall within
     10 % of eq. 22's 7.925 N extrapolation, bracketed between simulated loads)."""

@@ -30,7 +30,7 @@ def fem() -> LegFEM:
 @pytest.mark.parametrize("name", list(SETS))
 def test_kept_mode_frequencies(name, n_modes):
     """The first ``n_modes`` reduced frequencies equal the FEM natural frequencies within
-    1 % (issue 2; the Rayleigh-Ritz basis contains the exact modes, so they agree to
+    1 % (the Rayleigh-Ritz basis contains the exact modes, so they agree to
     rounding in practice). The static-correction coordinates lie above the kept modes."""
     f = LegFEM(SETS[name])
     leg = reduce_leg(f, n_modes)
@@ -114,7 +114,7 @@ def _rms_rel(red, full):
 def test_trapezoid_response_matches_full_fem(fem, forces):
     """Paper trapezoid (24 V, 925 Hz), third cycle: the reduced leg at the production step
     12.5 us and the full FEM Newmark at 1.25 us agree within 2 % RMS of the response
-    amplitude (half peak-to-peak), axial and transverse (issue 2), free and under the
+    amplitude (half peak-to-peak), axial and transverse, free and under the
     Fig. 8 contact forces (25 N axial, 2.5 N shear during the contact half cycle)."""
     red, full = _reduced_and_full(fem, PAPER_TRAPEZOID, 3, DEFAULT_DT, 10, forces)
     rms = _rms_rel(red, full)
