@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from piezo_env.physics import CHANNELS, PeriodicDrive, channels_to_electrodes, simulate
+from piezo_env.physics.driver import rate_limit
 
 CSV_COLUMNS = ("direction", "load_n", "time_s") + tuple(f"{c}_v" for c in CHANNELS)
 
@@ -80,33 +81,13 @@ class Cycle:
 
 def waveform_cycle_voltages(config, action: np.ndarray, u_start: np.ndarray):
     """The env's voltages over one waveform-mode cycle: (times (S+1,), volts (S+1, 4), dt)
-    from the action a (K+1,) in [-1, 1] and the outputs at the cycle start (4,). The same
-    computation as the env's core: frequency level, table interpolation with the channel
-    lags, slew limit per physics step."""
-    c = config
-    a = np.clip(np.asarray(action, float), -1.0, 1.0)
-    grid = c.frequency_grid
-    level = int(np.rint((a[0] + 1.0) * 0.5 * (c.frequency_levels - 1)))
-    f = float(grid[level])
-    spc = c.steps_per_cycle
-    dt = 1.0 / (f * spc)
-    half = 0.5 * (c.voltage_max - c.voltage_min)
-    table = c.voltage_min + (a[1:] + 1.0) * half
-    k = table.size
-    ph = PeriodicDrive(frequency=1.0, direction=c.direction).channel_phases(
-        np.arange(1, spc + 1) / spc)
-    x = ph * k
-    fl = np.floor(x)
-    i0 = fl.astype(int) % k
-    frac = x - fl
-    targets = table[i0] * (1 - frac) + table[(i0 + 1) % k] * frac  # (S, 4)
-    lim = c.slew_rate * dt
-    u = np.asarray(u_start, float).copy()
-    out = [u.copy()]
-    for j in range(spc):
-        u = u + np.clip(targets[j] - u, -lim, lim)
-        out.append(u.copy())
-    return np.arange(spc + 1) * dt, np.array(out), dt
+    from the action a (K+1,) in [-1, 1] and the outputs at the cycle start (4,), played by
+    the config's driver (:class:`piezo_env.physics.driver.CyclePlayer`) as the env does."""
+    player = config.player()
+    a = np.clip(np.asarray(action, float), -1.0, 1.0)[None]
+    volts, level, _ = player.play(a, np.asarray(u_start, float)[None].copy())
+    dt = float(player.step_durations[level[0]])
+    return np.arange(player.steps_per_cycle + 1) * dt, volts[:, 0], dt
 
 
 def cycle_from_waveform(config, load: float, t, v, dts, actions, max_cycles: int = 8) -> Cycle:
@@ -239,8 +220,6 @@ def select_cycle(candidates: list[Cycle], target_speed: float, params, duration:
 def driver_output(cycle: Cycle, t: np.ndarray, slew_rate: float) -> np.ndarray:
     """The cycle repeated at times t, through the driver's slew limit (from its first
     value), (T, 4) [V]."""
-    from agents.openloop.baselines import rate_limit
-
     v = cycle.voltages_at(t)
     step = slew_rate * float(t[1] - t[0]) * (1 + 1e-9)
     return rate_limit(v, step)

@@ -20,7 +20,7 @@ rate limiter on the sampled channel voltages, cycle frequency <= max_frequency):
   hundredths of a mm/s ahead).
 
 Many candidate drives are evaluated as many motors of one batched physics run: the
-voltages are precomputed per motor and stepped through the same :class:`MotorModel` that
+voltages are precomputed per motor and stepped through the same :class:`MotorTables` that
 :func:`piezo_env.physics.simulate` uses. Several scipy optimisers (one per load and
 direction) run in lock-step threads, so their objective calls are gathered into one
 batched run per round. Results are cached as JSON, keyed by everything they depend on.
@@ -50,8 +50,11 @@ from piezo_env.physics import (
     Trapezoid,
     WaveformTable,
     channels_to_electrodes,
-    motor_model,
+    electrodes_to_channels,
+    motor_tables,
+    rollout,
 )
+from piezo_env.physics.driver import DriverLimits, sample_drives
 
 CACHE_VERSION = 6
 """Bump when the meaning of a cached result changes."""
@@ -66,57 +69,6 @@ LABELS = {
     "optimised_range": "optimised waveform (whole range)",
     "optimised": "optimised waveform (per load)",
 }
-
-
-# --------------------------------------------------------------------------- limits
-
-
-@dataclass(frozen=True)
-class DriverLimits:
-    """The driver's limits, identical to the env's keyword arguments of the same names."""
-
-    voltage_min: float = 0.0
-    """Lowest channel voltage [V]."""
-    voltage_max: float = 24.0
-    """Highest channel voltage [V]."""
-    current_limit: float = 0.1
-    """Peak channel current [A]; with the channel capacitance it sets the slew limit."""
-    max_frequency: float = 2500.0
-    """Highest cycle frequency [Hz]."""
-
-    @classmethod
-    def from_env_kwargs(cls, kwargs: dict) -> DriverLimits:
-        """The limits an env built with ``kwargs`` uses (its defaults where not given)."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: float(v) for k, v in kwargs.items() if k in names and v is not None})
-
-    @classmethod
-    def from_task_config(cls, cfg) -> DriverLimits:
-        """The limits of a :class:`piezo_env.task.PiezoLegsConfig`."""
-        return cls(float(cfg.voltage_min), float(cfg.voltage_max), float(cfg.current_limit),
-                   float(cfg.max_frequency))
-
-    def slew_rate(self, params: MotorParams) -> float:
-        """Largest |dV/dt| of a channel [V/s]: current_limit / channel capacitance."""
-        return self.current_limit / params.channel_capacitance
-
-    @property
-    def span(self) -> float:
-        return self.voltage_max - self.voltage_min
-
-
-def rate_limit(target: np.ndarray, max_step: float, v0: np.ndarray | None = None) -> np.ndarray:
-    """Rate limiter on sampled voltages (T, ...): each sample moves from the previous one
-    by at most ``max_step`` towards its target; the first starts from ``v0`` (default
-    the first target)."""
-    out = np.empty_like(target)
-    prev = target[0] if v0 is None else np.broadcast_to(v0, target.shape[1:]).astype(float)
-    prev = prev + np.clip(target[0] - prev, -max_step, max_step)
-    out[0] = prev
-    for k in range(1, target.shape[0]):
-        prev = prev + np.clip(target[k] - prev, -max_step, max_step)
-        out[k] = prev
-    return out
 
 
 # --------------------------------------------------------------------------- drive specs
@@ -170,15 +122,10 @@ SINUSOID = DriveSpec("sinusoid", 925.0, 90.0, 180.0)
 
 def drive_voltages(specs, direction: str, limits: DriverLimits, params: MotorParams,
                    n_steps: int, dt: float = DEFAULT_DT) -> np.ndarray:
-    """Channel voltages (n_steps + 1, M, 4) [V] at t = k dt of M drives, clipped to the
-    voltage range and rate-limited to the slew limit, starting from 0 V as the env does."""
-    t = np.arange(n_steps + 1) * dt
-    target = np.empty((n_steps + 1, len(specs), 4))
-    for i, s in enumerate(specs):
-        target[:, i] = s.to_drive(direction, limits).channels(t)
-    target = np.clip(target, limits.voltage_min, limits.voltage_max)
-    step = limits.slew_rate(params) * dt
-    return rate_limit(target, step, v0=np.zeros(target.shape[1:]))  # the env starts at 0 V
+    """Channel voltages (n_steps + 1, M, 4) [V] at t = k dt of M drives through the driver
+    (clipped, slew-limited, from 0 V as the env starts)."""
+    return sample_drives([s.to_drive(direction, limits) for s in specs], limits, params,
+                         n_steps, dt)
 
 
 # --------------------------------------------------------------------------- batched runs
@@ -236,55 +183,42 @@ def run_batch(params: MotorParams, voltages: np.ndarray, loads, direction: str,
     return res
 
 
-def _run_chunk(params, volts, loads, direction, w0, dt, friction, record):
-    model = motor_model(params, float(dt), friction)
+def _run_chunk(params, volts, loads, direction, w0, dt, friction, record, backend=None):
+    tables = motor_tables(params, float(dt), friction)
     n1, m, _ = volts.shape
-    cond = model.conditions(m, loads, direction)
-    state = model.initial_state(m)
-    elec = channels_to_electrodes(volts)  # (T+1, M, 8)
+    cond = tables.conditions(m, loads, direction)
+    state = tables.initial_state(m)
+    fields = ("rod_x", "electrical_power", "mechanical_power", "current")
+    res = rollout(tables, state, channels_to_electrodes(volts), cond, backend=backend,
+                  record_every=1, fields=fields + (("tip",) if record else ()))
+    r = res.records
     t = np.arange(n1) * dt
     k0 = np.floor(w0 / dt + 1e-9).astype(int)  # window starts inside step k0 -> k0+1
     frac = w0 / dt - k0
     sign = 1.0 if direction == "lift" else -1.0
-    x_start = np.zeros(m)
-    e_int = np.zeros(m)
-    pm_int = np.zeros(m)
-    peak_i = np.zeros(m)
-    xs = np.zeros((n1, m)) if record else None
-    tips = np.zeros((n1, m, 4, 2)) if record else None
-    cur_map = np.zeros((8, 4))
-    cur_map[np.arange(8), np.array([0, 1, 2, 3, 0, 1, 2, 3])] = 1.0
-    for k in range(1, n1):
-        x_prev = state.rod_x
-        state, out = model.step(state, elec[k - 1], elec[k], cond)
-        # weight of this step inside the window (partial for the first)
-        wgt = np.where(k - 1 > k0, 1.0, np.where(k - 1 == k0, 1.0 - frac, 0.0))
-        hit = (k - 1) == k0
-        if hit.any():
-            x_start = np.where(hit, x_prev + frac * (out.rod_x - x_prev), x_start)
-        e_int += wgt * out.electrical_power
-        pm_int += wgt * out.mechanical_power
-        active = wgt > 0
-        if active.any():
-            ich = np.abs(out.current @ cur_map).max(axis=1)
-            peak_i = np.where(active, np.maximum(peak_i, ich), peak_i)
-        if record:
-            xs[k] = out.rod_x
-            tips[k] = out.tip
+    # weight of each step (k-1 -> k, row k-1 of the records) inside the window, partial
+    # for the first
+    steps = np.arange(n1 - 1)[:, None]
+    wgt = np.where(steps > k0, 1.0, np.where(steps == k0, 1.0 - frac, 0.0))  # (T, M)
+    x = np.concatenate([np.zeros((1, m)), r["rod_x"]])  # (T+1, M), x(0) = 0
+    cols = np.arange(m)
+    x_start = x[k0, cols] + frac * (x[k0 + 1, cols] - x[k0, cols])
+    ich = np.abs(electrodes_to_channels(r["current"])).max(axis=2)  # (T, M)
+    peak_i = np.where(wgt > 0, ich, 0.0).max(axis=0)
     span = t[-1] - w0
     steps_in = span / dt
     dv = np.abs(np.diff(volts, axis=0)) / dt  # (T, M, 4)
-    mask = (np.arange(n1 - 1)[:, None] >= k0[None, :])
-    peak_slew = (dv.max(axis=2) * mask).max(axis=0)
+    peak_slew = (dv.max(axis=2) * (steps >= k0[None, :])).max(axis=0)
     res = BatchResult(
-        speed=sign * (state.rod_x - x_start) / span,
-        electrical_power=e_int / steps_in,
-        mechanical_power=pm_int / steps_in,
+        speed=sign * (res.state.rod_x - x_start) / span,
+        electrical_power=(wgt * r["electrical_power"]).sum(axis=0) / steps_in,
+        mechanical_power=(wgt * r["mechanical_power"]).sum(axis=0) / steps_in,
         peak_current=peak_i,
         peak_slew=peak_slew,
     )
     if record:
-        res.t, res.rod_x, res.tip = t, xs, tips
+        tips = np.concatenate([np.zeros((1, m, 4, 2)), r["tip"]])
+        res.t, res.rod_x, res.tip = t, x, tips
     return res
 
 
@@ -765,7 +699,7 @@ def main(argv=None):
     """python -m agents.openloop.baselines [--loads 0:7:8] [--direction both] [--quick]"""
     import argparse
 
-    from piezo_env.calibrate import calibrated_params
+    from piezo_env.physics.params import calibrated_params
 
     ap = argparse.ArgumentParser(description="Optimise and evaluate the open-loop baselines")
     ap.add_argument("--loads", default="0:7:8")

@@ -25,7 +25,7 @@ channel_capacitance, cycle frequency <= 2500 Hz):
 (b) A direct numerical optimisation of the most general open-loop periodic drive the
     channels-mode env allows: four INDEPENDENT channel waveforms (no shared shape, no
     imposed phase relations) plus the cycle frequency, played through the same clip and
-    rate limiter the env and the baselines use (:func:`agents.openloop.baselines.rate_limit`),
+    rate limiter the env and the baselines use (:func:`piezo_env.physics.driver.rate_limit`),
     evaluated on the batched physics (:func:`agents.openloop.baselines.run_batch`), optimised per
     load with scipy differential evolution then Nelder-Mead, seeded with the tuned
     trapezoid. Two search spaces: ``fourier`` (per channel an offset and ``harmonics``
@@ -52,6 +52,7 @@ import scipy.optimize
 
 from agents.openloop import baselines as bl
 from piezo_env.physics import DEFAULT_DT, LegFEM, MotorParams, reduce_leg
+from piezo_env.physics.driver import limit_targets
 
 LOADS = (0.0, 2.0, 4.0, 6.0)
 """Lifting loads of the learned-drive speed targets [N]."""
@@ -72,15 +73,15 @@ FIT_SAMPLES = 1024
 
 
 def default_limits() -> bl.DriverLimits:
-    """The env's default driver limits (from :class:`piezo_env.task.PiezoLegsConfig`)."""
-    from piezo_env.task import PiezoLegsConfig
+    """The env's default driver limits (from :class:`piezo_env.config.PiezoLegsConfig`)."""
+    from piezo_env.config import PiezoLegsConfig
 
-    return bl.DriverLimits.from_task_config(PiezoLegsConfig())
+    return PiezoLegsConfig().limits
 
 
 def default_params() -> MotorParams:
     """The env's default motor parameters (the calibrated set)."""
-    from piezo_env.task import PiezoLegsConfig
+    from piezo_env.config import PiezoLegsConfig
 
     return PiezoLegsConfig().motor_params
 
@@ -264,8 +265,7 @@ def general_voltages(drives: list[GeneralDrive], limits: bl.DriverLimits,
     voltage range and rate-limited to the slew limit from 0 V, exactly as
     :func:`agents.openloop.baselines.drive_voltages` does for the baselines."""
     t = np.arange(n_steps + 1) * dt
-    target = np.clip(_targets(drives, t), limits.voltage_min, limits.voltage_max)
-    return bl.rate_limit(target, limits.slew_rate(params) * dt, v0=np.zeros(target.shape[1:]))
+    return limit_targets(_targets(drives, t), limits, params, dt)
 
 
 def evaluate(params: MotorParams, drives: list[GeneralDrive], loads, limits: bl.DriverLimits,

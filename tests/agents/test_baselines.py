@@ -7,17 +7,12 @@ import numpy as np
 import pytest
 
 from agents.openloop import baselines as bl
-from piezo_env.calibrate import calibrated_params
 from piezo_env.physics import Trapezoid, simulate
+from piezo_env.physics.params import calibrated_params
 
 P = calibrated_params()
 LIM = bl.DriverLimits()
 
-
-def test_rate_limiter():
-    x = np.array([0.0, 10.0, 10.0, -5.0, -5.0, -5.0])
-    y = bl.rate_limit(x[:, None], 4.0, v0=np.zeros(1))[:, 0]
-    assert np.allclose(y, [0, 4, 8, 4, 0, -4])
 
 
 def test_drive_voltages_respect_the_limits():

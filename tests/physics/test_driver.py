@@ -1,0 +1,94 @@
+"""The driver model against closed forms: rate limiter, ramps, cycle playback, limits.
+
+Expected values are exact arithmetic on small hand-made inputs (tolerance 1e-12 V) or the
+limits themselves (slew = current_limit / channel capacitance, Table 1 derived).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from piezo_env.physics.driver import (
+    CyclePlayer,
+    DriverLimits,
+    RampPlayer,
+    action_to_voltage,
+    limit_targets,
+    rate_limit,
+)
+from piezo_env.physics.params import calibrated_params
+
+P = calibrated_params()
+LIM = DriverLimits()
+
+
+def test_rate_limiter_moves_at_most_max_step():
+    x = np.array([0.0, 10.0, 10.0, -5.0, -5.0, -5.0])
+    y = rate_limit(x[:, None], 4.0, v0=np.zeros(1))[:, 0]
+    np.testing.assert_allclose(y, [0, 4, 8, 4, 0, -4], atol=1e-12)
+
+
+def test_slew_rate_is_current_over_capacitance():
+    assert LIM.slew_rate(P) == pytest.approx(0.1 / P.channel_capacitance, rel=1e-15)
+
+
+def test_action_maps_linearly_onto_the_voltage_range():
+    np.testing.assert_allclose(action_to_voltage(np.array([-1.0, 0.0, 1.0]), LIM),
+                               [0.0, 12.0, 24.0], atol=1e-12)
+
+
+def test_ramp_is_linear_over_the_substeps_and_slew_limited():
+    slew = 1e5  # V/s: 2.5 V over a 25 us period
+    rp = RampPlayer(LIM, slew, 25e-6, 4)
+    u0 = np.array([[0.0, 10.0]])
+    volts, u1, clipped = rp.play(np.array([[1.0, -1.0]]), u0)  # targets 24 V and 0 V
+    np.testing.assert_allclose(u1, [[2.5, 7.5]], atol=1e-12)
+    np.testing.assert_allclose(volts[:, 0, 0], [0, 0.625, 1.25, 1.875, 2.5], atol=1e-12)
+    np.testing.assert_allclose(clipped, [(24 - 2.5) + (7.5 - 0.0)], atol=1e-12)
+
+
+def test_cycle_player_plays_a_constant_table_as_a_constant():
+    cp = CyclePlayer(LIM, 1e9, (1000.0,), 8, 32)
+    volts, level, clipped = cp.play(np.full((1, 9), 0.5), np.full((1, 4), 18.0))
+    np.testing.assert_allclose(volts, 18.0, atol=1e-12)
+    assert level[0] == 0 and clipped[0] == 0.0
+
+
+def test_cycle_player_lags_the_channels_by_quarter_and_half_cycles():
+    """A table of one 24 V sample among zeros: channel A-lower peaks a quarter cycle after
+    A-upper (90 deg lag), B-upper half a cycle after (antiphase), B-lower three quarters;
+    lowering reverses the stack lag."""
+    k = 8
+    a = -np.ones((1, k + 1))
+    a[0, 1 + 2] = 1.0  # sample 2 of 8 is 24 V
+    for direction, lags in (("lift", [0, 0.25, 0.5, 0.75]), ("lower", [0, -0.25, 0.5, 0.25])):
+        cp = CyclePlayer(LIM, 1e12, (1000.0,), k, 64, direction)
+        tg = cp.targets(a)[0]  # (64, 4)
+        peak = (np.argmax(tg, axis=0) + 1) / 64  # phase at the end of the step
+        np.testing.assert_allclose(np.mod(peak - peak[0], 1.0), np.mod(lags, 1.0), atol=1e-12)
+
+
+def test_cycle_player_limits_each_step_to_the_slew():
+    cp = CyclePlayer(LIM, LIM.slew_rate(P), (2500.0,), 16, 64)
+    rng = np.random.default_rng(0)
+    volts, level, _ = cp.play(rng.uniform(-1, 1, (5, 17)), np.zeros((5, 4)))
+    dt = cp.step_durations[level][None, :, None]
+    assert np.all(np.abs(np.diff(volts, axis=0)) <= LIM.slew_rate(P) * dt * (1 + 1e-12))
+
+
+def test_limit_targets_clips_then_rate_limits_from_zero():
+    t = np.array([30.0, 30.0, -3.0])[:, None]
+    v = limit_targets(t, LIM, P, 1e-6)[:, 0]
+    step = LIM.slew_rate(P) * 1e-6
+    np.testing.assert_allclose(v, [step, 2 * step, step], atol=1e-12)
+
+
+@pytest.mark.parametrize("kw, word", [
+    ({"voltage_min": 30.0}, "voltage_min"), ({"voltage_max": 200.0}, "voltage_max"),
+    ({"current_limit": 0.0}, "current_limit"), ({"max_frequency": float("nan")}, "max_frequency"),
+    ({"current_limit": "0.1"}, "current_limit"),
+])
+def test_bad_limits_name_the_field(kw, word):
+    with pytest.raises((ValueError, TypeError), match=word):
+        DriverLimits(**kw)
