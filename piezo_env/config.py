@@ -21,6 +21,7 @@ from .physics.driver import CyclePlayer, DriverLimits, RampPlayer
 from .physics.friction import LAWS
 from .physics.params import MotorParams, resolve_params
 from .physics.simulate import DEFAULT_DT
+from .tasks import LOAD_MAX, TASKS
 
 __all__ = ["PiezoLegsConfig", "make_config", "check_options", "RANDOMIZATION", "LOAD_MAX",
            "RESET_OPTIONS", "ACTION_MODES", "OBSERVE", "RENDER_MODES"]
@@ -42,9 +43,6 @@ the friction coefficient (contact wear and humidity, +/- 20 %), on the roller pr
 
 RESET_OPTIONS = ("load",)
 """Keys accepted in ``reset(options=...)``: ``load`` [N] overrides this episode's L0."""
-
-LOAD_MAX = 50.0
-"""Upper bound of any hanging weight [N] (far beyond the motor's ~8 N stall)."""
 
 def _number(name: str, value, lo: float, hi: float, unit: str = "", *, integer=False):
     ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
@@ -144,8 +142,6 @@ class PiezoLegsConfig:
     _motor_params: MotorParams = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        from .tasks import TASKS
-
         _choice("task", self.task, tuple(TASKS))
         _choice("backend", self.backend, tuple(BACKENDS))
         try:

@@ -6,10 +6,10 @@ one module with a :class:`~piezo_env.tasks.base.Task` subclass plus one line her
 
 from __future__ import annotations
 
-from .base import ObsField, Task
+from .base import LOAD_MAX, ObsField, Task
 from .speed import SpeedTask
 
-__all__ = ["TASKS", "ObsField", "Task", "SpeedTask", "make_task"]
+__all__ = ["TASKS", "LOAD_MAX", "ObsField", "Task", "SpeedTask", "make_task"]
 
 TASKS: dict[str, type[Task]] = {"speed": SpeedTask}
 """Task name -> class."""

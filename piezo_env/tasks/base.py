@@ -20,7 +20,10 @@ if TYPE_CHECKING:
     from ..config import PiezoLegsConfig
     from ..core import PiezoLegsCore, StepRecord
 
-__all__ = ["ObsField", "Task"]
+__all__ = ["ObsField", "Task", "LOAD_MAX"]
+
+LOAD_MAX = 50.0
+"""Upper bound of any hanging weight [N] (far beyond the motor's ~8 N stall)."""
 
 
 class ObsField(NamedTuple):

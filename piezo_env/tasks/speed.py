@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import LOAD_MAX
-from .base import ObsField, Task
+from .base import LOAD_MAX, ObsField, Task
 
 __all__ = ["SpeedTask", "OBS_VELOCITY_RANGE", "OBS_POSITION_RANGE", "OBS_TIP_RANGE",
            "OBS_FORCE_RANGE"]
