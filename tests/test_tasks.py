@@ -1,0 +1,76 @@
+"""The task seam: a task added in one module runs in every front-end unchanged.
+
+The test task below (hold the rod still; reward -|v| in mm/s) is registered for the test
+only; its trajectories come from the same core, driver and physics as the speed task.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import piezo_env  # noqa: F401
+from piezo_env import tasks
+from piezo_env.tasks import ObsField, SpeedTask, Task
+
+
+class HoldStill(Task):
+    name = "hold_still"
+    step_info_keys = ("reward_still", "time_s")
+
+    def observation_spec(self):
+        return (ObsField("rod_velocity_mm_s", "mm/s", -1e5, 1e5, lambda k: k.v_meas * 1e3),
+                ObsField("rod_displacement_um", "um", -1e6, 1e6, lambda k: k.x_meas * 1e6))
+
+    def reset_load(self, rng):
+        return 2.0
+
+    def reward(self, core, rec):
+        r = -np.abs(rec.rod_speed) * 1e3
+        return r, {"reward_still": r}
+
+    def terminated(self, core):
+        return np.zeros(core.num_envs, bool)
+
+    def step_info(self, core, rec, reward_info):
+        return {**reward_info, "time_s": core.t}
+
+
+@pytest.fixture
+def hold_still(monkeypatch):
+    monkeypatch.setitem(tasks.TASKS, "hold_still", HoldStill)
+
+
+def test_speed_task_is_registered():
+    assert tasks.TASKS["speed"] is SpeedTask
+
+
+def test_unknown_task_is_rejected_naming_the_field():
+    with pytest.raises(ValueError, match="task"):
+        gym.make("PiezoLegs-v0", task="no_such_task")
+
+
+def test_a_new_task_runs_in_every_front_end(hold_still):
+    from piezo_env.sb3 import make_sb3_vec_env
+
+    env = gym.make("PiezoLegs-v0", task="hold_still", episode_duration=0.001)
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.observation_space.shape == (2,)
+    obs, info = env.reset(seed=3)
+    assert info["load_n"] == 2.0
+    a = np.array([1.0, -1.0, 1.0, -1.0], np.float32)
+    single = [env.step(a)[1] for _ in range(5)]
+    vec = gym.make_vec("PiezoLegs-v0", num_envs=3, task="hold_still",
+                       episode_duration=0.001)
+    vec.reset(seed=3)
+    rv = [vec.step(np.tile(a, (3, 1)))[1][0] for _ in range(5)]
+    sb = make_sb3_vec_env(2, seed=3, task="hold_still", episode_duration=0.001)
+    sb.reset()
+    for _ in range(5):
+        sb.step_async(np.tile(a, (2, 1)))
+        _, rs, _, infos = sb.step_wait()
+        assert set(HoldStill.step_info_keys) <= set(infos[0])
+    np.testing.assert_array_equal(single, rv)  # the same core under every front-end
+    assert all(r <= 0 for r in single)
