@@ -10,22 +10,46 @@ Importing the package registers the Gymnasium ids (nothing heavier is imported):
 ``gym.make_vec("PiezoLegs-v0", num_envs=N)`` returns the native batched
 :class:`~piezo_env.vector_env.PiezoLegsVectorEnv`. ``PiezoLegsEnv``, ``PiezoLegsVectorEnv``,
 ``PiezoLegsConfig`` and ``make_sb3_vec_env`` are importable from here (lazily).
+
+The ids are registered without ``max_episode_steps``: the env truncates by its own
+``episode_duration``, so ``gym.make(id, episode_duration=T)``, ``gym.make_vec`` and
+``make_sb3_vec_env`` give the same episode length (``spec.max_episode_steps`` is None;
+``gym.make(id, max_episode_steps=N)`` still truncates earlier, after N steps). Their
+``reward_threshold`` is the return of a default episode at a mean speed of
+:data:`THRESHOLD_SPEED_MM_S` along the task direction (the reward of a step is the rod
+speed over it in mm/s): 800 steps x 5 = 4000, and 100 cycles (0.04 s at the 2500 Hz cap)
+x 5 = 500 for the waveform id.
 """
 
 from __future__ import annotations
 
+THRESHOLD_SPEED_MM_S = 5.0
+"""Mean rod speed [mm/s] of the registered reward thresholds: above the paper's trapezoid
+(3.2 mm/s at the mean load 3 N of the default 0-6 N draw), below the tuned drives (9.4)."""
+
+
+def episode_return(speed_mm_s: float, steps: float) -> float:
+    """Return of an episode of ``steps`` steps at a mean speed of ``speed_mm_s`` [mm/s]
+    along the task direction, with no penalties (reward = speed in mm/s per step)."""
+    return float(speed_mm_s) * float(steps)
+
+
 ENV_IDS = {
-    "PiezoLegs-v0": {"max_episode_steps": 800, "kwargs": {}},
+    "PiezoLegs-v0": {
+        "steps": round(0.02 / 25e-6),  # default episode_duration / control_period: 800
+        "kwargs": {},
+    },
     "PiezoLegsWaveform-v0": {
-        "max_episode_steps": 100,
+        "steps": round(0.04 * 2500.0),  # episode_duration x max_frequency: 100 cycles
         "kwargs": {"action_mode": "waveform", "episode_duration": 0.04},
     },
 }
+"""Registered ids: their kwargs and the episode's steps behind the reward threshold."""
 
 _LAZY = {
     "PiezoLegsEnv": "piezo_env.env",
     "PiezoLegsVectorEnv": "piezo_env.vector_env",
-    "PiezoLegsConfig": "piezo_env.task",
+    "PiezoLegsConfig": "piezo_env.config",
     "PiezoLegsSB3VecEnv": "piezo_env.sb3",
     "make_sb3_vec_env": "piezo_env.sb3",
 }
@@ -42,7 +66,7 @@ def _register() -> None:
                 id=env_id,
                 entry_point="piezo_env.env:PiezoLegsEnv",
                 vector_entry_point="piezo_env.vector_env:PiezoLegsVectorEnv",
-                max_episode_steps=spec["max_episode_steps"],
+                reward_threshold=episode_return(THRESHOLD_SPEED_MM_S, spec["steps"]),
                 kwargs=dict(spec["kwargs"]),
             )
 
@@ -58,4 +82,4 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'piezo_env' has no attribute {name!r}")
 
 
-__all__ = ["ENV_IDS", *_LAZY]
+__all__ = ["ENV_IDS", "THRESHOLD_SPEED_MM_S", "episode_return", *_LAZY]

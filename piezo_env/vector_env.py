@@ -1,6 +1,6 @@
 """PiezoLegsVectorEnv: a natively batched ``gymnasium.vector.VectorEnv`` (next-step autoreset).
 
-All sub-envs are motors of one :class:`~piezo_env.task.PiezoLegsCore`; the physics steps
+All sub-envs are motors of one :class:`~piezo_env.core.PiezoLegsCore`; the physics steps
 them in lockstep. Sub-env i has its own generator (``reset(seed=s)`` seeds it with s + i),
 so sub-env i follows the same trajectory as ``PiezoLegsEnv`` reset with seed s + i.
 
@@ -9,6 +9,10 @@ SyncVectorEnv): the step after a sub-env terminates or truncates resets it, igno
 action and returns its reset observation, reward 0 and no termination or truncation; its
 step-info entries are masked out (``info["_key"]`` False) and the reset-info entries
 (``load_n``, ``preload_n``, ``friction_scale``, ``actuation``) are given.
+
+Inputs are checked before any work (:mod:`piezo_env.inputs`): ``step()`` before the first
+``reset()`` raises ``gymnasium.error.ResetNeeded``; seeds must be None, an int >= 0 or
+``num_envs`` such seeds; actions real numbers of shape (num_envs, A).
 """
 
 from __future__ import annotations
@@ -16,49 +20,57 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
+from gymnasium import error, spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .env import RENDER_FPS
-from .task import PiezoLegsConfig, PiezoLegsCore, make_config
+from . import inputs
+from .config import RENDER_MODES as CONFIG_RENDER_MODES
+from .config import PiezoLegsConfig, check_options, make_config
+from .core import PiezoLegsCore
+from .env import RESET_NEEDED
+from .inputs import RENDER_FPS, FrameClock, seeds_for
 
-
-def seeds_for(seed, num_envs: int) -> list:
-    """Per-sub-env seeds: None, an int s (s + i) or a sequence of num_envs seeds."""
-    if seed is None:
-        return [None] * num_envs
-    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-        return [int(seed) + i for i in range(num_envs)]
-    seeds = list(seed)
-    if len(seeds) != num_envs:
-        raise ValueError(f"seed must be None, an int or {num_envs} seeds, got {len(seeds)}")
-    return seeds
+__all__ = ["PiezoLegsVectorEnv", "seeds_for"]
 
 
 class PiezoLegsVectorEnv(VectorEnv):
     """``num_envs`` PiezoLegs motors batched in one physics call (see PiezoLegsEnv).
 
     Arguments: ``num_envs``; ``max_episode_steps`` (extra truncation by step count, as
-    ``gym.make_vec`` passes it; None: only ``episode_duration``); and the keyword arguments
-    of :class:`~piezo_env.task.PiezoLegsConfig` (or ``config=``).
+    ``gym.make_vec(..., max_episode_steps=N)`` passes it; None: only ``episode_duration``);
+    ``render_mode`` (None, 'rgb_array': ``render()`` gives a tuple of the sub-envs' frames;
+    'human': sub-env 0 in a pygame window, updated by reset and step) and ``render_speed``
+    (as PiezoLegsEnv: simulated seconds per real second, frames taken on sub-env 0's
+    clock); and the keyword arguments of :class:`~piezo_env.config.PiezoLegsConfig` (or
+    ``config=``).
     """
 
     metadata = {
-        "render_modes": ["rgb_array"],
+        "render_modes": list(inputs.RENDER_MODES),
         "render_fps": RENDER_FPS,
         "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
                  config: PiezoLegsConfig | None = None, **kwargs):
+        mode, speed, kwargs = inputs.split_front_end_kwargs(config, kwargs, CONFIG_RENDER_MODES)
         self.config = make_config(config, **kwargs)
         self._core = PiezoLegsCore(self.config, num_envs, max_episode_steps)
         self.num_envs = self._core.num_envs
         self.max_episode_steps = max_episode_steps
-        self.render_mode = self.config.render_mode
-        lo, hi = self.config.observation_bounds()
+        self.render_mode = mode
+        self.render_speed = speed
+        self._clock = FrameClock(speed, self.metadata["render_fps"])
+        self.frame_due = False
+        self._window = None
+        if mode == "human":
+            from .render import HumanWindow
+
+            self._window = HumanWindow(self.metadata["render_fps"])
+        self._needs_reset = True
+        lo, hi = self._core.task.observation_bounds()
         self.single_observation_space = spaces.Box(lo, hi, dtype=np.float32)
         self.single_action_space = spaces.Box(
             -1.0, 1.0, (self.config.action_dim,), dtype=np.float32
@@ -76,13 +88,20 @@ class PiezoLegsVectorEnv(VectorEnv):
         """Reset every sub-env. seed: None (continue each generator), an int s (sub-env i
         gets s + i) or a list of per-sub-env seeds. options: as PiezoLegsEnv, for all."""
         core = self._core
-        for i, s in enumerate(seeds_for(seed, self.num_envs)):
+        seeds = seeds_for(seed, self.num_envs)
+        check_options(options)  # before any generator is touched
+        for i, s in enumerate(seeds):
             if s is not None or core.rngs[i] is None:
                 core.rngs[i] = seeding.np_random(s)[0]
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             super().reset(seed=int(seed))
         info = core.reset(None, options)
         self._prev_done[:] = False
+        self._needs_reset = False
+        self._clock.reset()
+        self.frame_due = self._clock.due(0.0)
+        if self.render_mode == "human":
+            self.render()
         every = np.ones(self.num_envs, dtype=bool)
         out: dict[str, Any] = {}
         for k, v in info.items():
@@ -91,8 +110,10 @@ class PiezoLegsVectorEnv(VectorEnv):
         return core.observe(), out
 
     def step(self, actions):
+        if self._needs_reset:
+            raise error.ResetNeeded(RESET_NEEDED.format(type(self).__name__))
         core = self._core
-        a = core.check_actions(actions, self._shape)
+        a = inputs.check_actions(actions, self._shape)
         obs, reward, terminated, truncated, info = core.step(a)
         done = self._prev_done
         out: dict[str, Any] = {}
@@ -124,15 +145,25 @@ class PiezoLegsVectorEnv(VectorEnv):
                 out[k] = v
                 out["_" + k] = every
         self._prev_done = terminated | truncated
+        if done[0]:
+            self._clock.reset()
+        self.frame_due = self._clock.due(float(core.t[0]))
+        if self.render_mode == "human" and self.frame_due:
+            self.render()
         return obs, reward, terminated, truncated, out
 
     def render(self):
-        """A tuple of ``num_envs`` rgb frames (render_mode 'rgb_array'), else None."""
+        """rgb_array: a tuple of ``num_envs`` frames; human: shows sub-env 0 in the window
+        (returns None); no render_mode: None."""
         if self.render_mode is None:
             return None
         from .render import render_frame
 
+        if self.render_mode == "human":
+            self._window.show(render_frame(self._core, 0))
+            return None
         return tuple(render_frame(self._core, i) for i in range(self.num_envs))
 
     def close_extras(self, **kwargs):
-        pass
+        if self._window is not None:
+            self._window.close()

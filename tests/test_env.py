@@ -13,10 +13,11 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import piezo_env
-from piezo_env.calibrate import calibrated_params
+from piezo_env.config import PiezoLegsConfig
+from piezo_env.core import PiezoLegsCore
 from piezo_env.env import PiezoLegsEnv
 from piezo_env.physics import Trapezoid, WaveformTable, simulate
-from piezo_env.task import PiezoLegsConfig, PiezoLegsCore
+from piezo_env.physics.params import calibrated_params
 
 IDS = list(piezo_env.ENV_IDS)
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,7 +51,8 @@ def test_make_in_fresh_process():
         "env = gym.make('piezo_env:PiezoLegs-v0')\n"
         "obs, _ = env.reset(seed=0)\n"
         "obs, r, te, tr, info = env.step(env.action_space.sample())\n"
-        "assert env.spec.max_episode_steps == 800, env.spec\n"
+        "assert env.spec.max_episode_steps is None, env.spec\n"
+        "assert env.spec.reward_threshold == 4000.0, env.spec\n"
         "v = gym.make_vec('PiezoLegs-v0', num_envs=3)\n"
         "assert type(v.unwrapped).__name__ == 'PiezoLegsVectorEnv', type(v)\n"
         "w = gym.make('piezo_env:PiezoLegsWaveform-v0')\n"
@@ -228,7 +230,7 @@ def test_bad_actions_raise():
     for bad in (np.zeros(3), np.zeros((1, 4)), np.zeros(8), 0.5):
         with pytest.raises(ValueError, match="action"):
             env.step(bad)
-    with pytest.raises(ValueError, match="action"):
+    with pytest.raises(TypeError, match="action"):
         env.step(["a", "b", "c", "d"])
     # out-of-range finite actions are clipped to [-1, 1]
     obs, *_ = env.step(np.array([5.0, -5.0, 0.5, 1.0]))
@@ -268,7 +270,8 @@ def test_unknown_option_raises():
     ({"observe": "everything"}, "observe"),
     ({"direction": "up"}, "direction"),
     ({"params": "paper"}, "params"),
-    ({"render_mode": "human"}, "render_mode"),
+    ({"render_mode": "video"}, "render_mode"),
+    ({"render_speed": 0.0}, "render_speed"),
     ({"randomize": "yes"}, "randomize"),
     ({"action_mode": "waveform", "physics_dt": 1e-6}, "physics_dt"),
 ])

@@ -70,7 +70,7 @@ def test_make_vec_returns_native_vector_env():
     venv = gym.make_vec("PiezoLegs-v0", num_envs=4)
     assert isinstance(venv, PiezoLegsVectorEnv)
     assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
-    assert venv.max_episode_steps == 800
+    assert venv.max_episode_steps is None  # the env truncates by episode_duration
     venv = gym.make_vec("PiezoLegs-v0", num_envs=2, vectorization_mode="vector_entry_point",
                         max_episode_steps=3, load=1.0)
     venv.reset(seed=0)

@@ -9,6 +9,7 @@ stack lags the upper by ``phase_shift_deg``; pair B lags pair A by ``pair_shift_
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,10 +31,19 @@ def electrodes_to_channels(values: np.ndarray) -> np.ndarray:
     return v[..., 0:4] + v[..., 4:8]
 
 
-def _check(name: str, value: float, lo: float, hi: float) -> float:
+def _check(name: str, value, lo: float, hi: float, *, lo_open: bool = False) -> float:
+    """A real number (int or float, not bool or str) in [lo, hi] ((lo, hi] if lo_open):
+    TypeError for another kind, ValueError outside the range, naming the field."""
+    rng = f"({lo}, {hi}]" if lo_open else f"[{lo}, {hi}]"
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(
+            f"{name} = {value!r} is invalid: it must be a real number in {rng}, got "
+            f"{type(value).__name__}"
+        )
     value = float(value)
-    if not np.isfinite(value) or not (lo <= value <= hi):
-        raise ValueError(f"{name} = {value!r} is outside the allowed range [{lo}, {hi}]")
+    inside = lo < value <= hi if lo_open else lo <= value <= hi
+    if not np.isfinite(value) or not inside:
+        raise ValueError(f"{name} = {value!r} is outside the allowed range {rng}")
     return value
 
 
@@ -42,18 +52,21 @@ class PeriodicDrive:
     """Base: a periodic unit shape played on the four channels with phase shifts."""
 
     frequency: float = 925.0
-    """Cycle frequency [Hz]."""
+    """Cycle frequency [Hz], (0, 1e6]."""
     phase_shift_deg: float = 90.0
-    """Lag of the lower stack behind the upper within a leg [deg]."""
+    """Lag of the lower stack behind the upper within a leg [deg], [-360, 360]."""
     pair_shift_deg: float = 180.0
-    """Lag of pair B behind pair A [deg] (antiphase in the paper)."""
+    """Lag of pair B behind pair A [deg] (antiphase in the paper), [-360, 360]."""
     direction: str = "lift"
     """'lift' (rod moves up, +x) or 'lower' (stack shift reversed)."""
 
     def __post_init__(self):
-        _check("frequency", self.frequency, 0.0, 1e6)
+        _check("frequency", self.frequency, 0.0, 1e6, lo_open=True)
         _check("phase_shift_deg", self.phase_shift_deg, -360.0, 360.0)
         _check("pair_shift_deg", self.pair_shift_deg, -360.0, 360.0)
+        if not isinstance(self.direction, str):
+            raise TypeError(f"direction must be 'lift' or 'lower', got "
+                            f"{type(self.direction).__name__} {self.direction!r}")
         if self.direction not in ("lift", "lower"):
             raise ValueError(f"direction must be 'lift' or 'lower', got {self.direction!r}")
 
@@ -86,9 +99,9 @@ class Trapezoid(PeriodicDrive):
     cycle each, the high and low plateaus sharing the rest equally. 0.25: four quarters."""
 
     amplitude: float = 24.0
-    """Peak-to-low voltage [V]."""
+    """Peak-to-low voltage [V], [0, 1000]."""
     offset: float = 0.0
-    """Low level [V]."""
+    """Low level [V], [-1000, 1000]."""
     ramp_fraction: float = 0.25
     """Duration of each ramp as a fraction of the cycle, in (0, 0.5]."""
 
@@ -110,9 +123,9 @@ class Sinusoid(PeriodicDrive):
     """offset + amplitude (1 - cos 2 pi phase) / 2: 0 to amplitude, like the trapezoid."""
 
     amplitude: float = 24.0
-    """Peak-to-low voltage [V]."""
+    """Peak-to-low voltage [V], [0, 1000]."""
     offset: float = 0.0
-    """Low level [V]."""
+    """Low level [V], [-1000, 1000]."""
 
     def __post_init__(self):
         super().__post_init__()
@@ -133,7 +146,22 @@ class WaveformTable(PeriodicDrive):
 
     def __post_init__(self):
         super().__post_init__()
-        s = np.asarray(self.samples, float)
+        raw = self.samples
+        if raw is None or isinstance(raw, (str, bytes)):
+            raise TypeError(f"samples must be a 1-D array of at least 2 voltages, got {raw!r}")
+        try:
+            s = np.asarray(raw)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"samples must be a 1-D array of at least 2 voltages: {e}") \
+                from None
+        if s.dtype.kind == "O":
+            if not all(isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
+                       for x in s.ravel().tolist()):
+                raise TypeError("samples must be real numbers (int or float voltages)")
+        elif s.dtype.kind not in "iuf":
+            raise TypeError(f"samples must be real numbers (int or float voltages), got "
+                            f"dtype {s.dtype}")
+        s = s.astype(float)
         if s.ndim != 1 or s.size < 2:
             raise ValueError(f"samples must be a 1-D array of at least 2 voltages, got {s.shape}")
         if not np.all(np.isfinite(s)):
