@@ -31,23 +31,20 @@ import numpy as np  # noqa: E402
 
 from agents.openloop import baselines as bl  # noqa: E402
 from agents.rl.config import load_config  # noqa: E402
-from agents.rl.train import build_model, env_kwargs_of, make_vec_env, wrap_normalize  # noqa: E402
-from piezo_env.task import PiezoLegsConfig  # noqa: E402
+from agents.rl.resolve import env_config  # noqa: E402
+from agents.rl.train import build_model, make_vec_env, wrap_normalize  # noqa: E402
 
 LOAD = 4.0
 
 
 def tuned_speed_at(cfg, load: float = LOAD) -> float:
     """The tuned trapezoid's lifting speed at ``load`` [mm/s] under the env's limits."""
-    kw = env_kwargs_of(cfg)
-    kw.update(direction="lift", randomize=False)
-    kw.pop("load", None)
-    ec = PiezoLegsConfig.from_kwargs(**kw)
+    ec = env_config(cfg, direction="lift", randomize=False, load=None)
     # piezo-eval's default sweep (0, 1, ..., 7 N; cached): the same tuned trapezoid the
     # evaluation compares with, not a separate single-load optimisation
     loads = tuple(float(x) for x in range(8))
     s = bl.SweepSettings(loads=loads, direction="lift", load_range=tuple(ec.load_range),
-                         limits=bl.DriverLimits.from_task_config(ec),
+                         limits=ec.limits,
                          duration=ec.episode_duration, waveform_samples=ec.waveform_samples,
                          friction=ec.friction, dt=ec.dt)
     sweep = bl.baseline_sweep(ec.motor_params, s, log=lambda *a: None)

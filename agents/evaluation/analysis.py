@@ -243,7 +243,7 @@ def describe_results(result: dict, out_dir: Path, loads=TARGET_LOADS, params=Non
     """Descriptions of the paper and tuned trapezoids, the per-load optimised waveform and
     every policy's exported cycle at ``loads`` for each direction of the results (with
     the recorded cycle under 'trace' when ``keep_traces``, for the hand-over figure)."""
-    from piezo_env.task import PiezoLegsConfig
+    from piezo_env.config import PiezoLegsConfig
 
     cfg = PiezoLegsConfig()
     params = params or cfg.motor_params
@@ -288,14 +288,12 @@ def describe_results(result: dict, out_dir: Path, loads=TARGET_LOADS, params=Non
 
 def _policy_dt(run) -> float:
     """Physics step [s] a policy's env ran at (its run's config; the default without)."""
-    from agents.rl.train import env_kwargs_of, read_run_config
-    from piezo_env.task import PiezoLegsConfig
+    from agents.rl import resolve
+    from agents.rl.config import CONFIG_FILE, TrainConfig
 
-    if run is None or not (Path(run) / "config.yaml").is_file():
-        return PiezoLegsConfig().dt
-    kw = env_kwargs_of(read_run_config(Path(run)))
-    kw.pop("load", None)
-    return PiezoLegsConfig.from_kwargs(**kw).dt
+    if run is None or not (Path(run) / CONFIG_FILE).is_file():
+        return resolve.env_config(TrainConfig()).dt
+    return resolve.env_config(Path(run), load=None).dt
 
 
 # --------------------------------------------------------------------------- report

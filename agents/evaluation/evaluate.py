@@ -33,15 +33,20 @@ import numpy as np
 
 from agents.evaluation import export
 from agents.openloop import baselines as bl
+from agents.rl import resolve
 from agents.rl.config import ConfigError, TrainConfig
 from agents.rl.train import (
     TrainError,
-    env_kwargs_of,
     latest_checkpoint,
     load_model,
     load_vecnormalize,
     read_run_config,
 )
+
+MAX_LOADS = 1000
+"""Most loads a --loads sweep may hold."""
+MAX_SEEDS = 1000
+"""Most evaluation seeds per load."""
 
 COLUMNS = {
     "drive": "drive name: 'ppo' (or 'ppo:<run>' for several runs) or a baseline: paper, "
@@ -87,6 +92,10 @@ class EvalError(RuntimeError):
     pass
 
 
+class LoadsError(EvalError, ValueError):
+    """A --loads value outside the allowed format or range."""
+
+
 # --------------------------------------------------------------------------- policies
 
 
@@ -107,9 +116,14 @@ class PolicyRun:
 def resolve_run(run, which: str = "best", name: str = "ppo") -> PolicyRun:
     """The model and VecNormalize files of a run directory."""
     run = Path(run)
+    if not run.is_dir():
+        raise EvalError(f"{run} is not a training run directory (no such folder)")
     cfg = read_run_config(run)
     if which not in ("best", "final", "latest"):
         p = Path(which)
+        if not p.is_file():
+            raise EvalError(f"--model {which}: no such model file (expected best, final, "
+                            "latest or the path of a model .zip)")
         norm = p.with_name("vecnormalize.pkl")
         return PolicyRun(name, run, cfg, p, norm if norm.exists() else None)
     cands = []
@@ -166,8 +180,7 @@ def rollout_policy(pr: PolicyRun, load: float, n_seeds: int, seed: int = 12345) 
     the applied voltages of seed 0."""
     from piezo_env.sb3 import make_sb3_vec_env
 
-    kw = env_kwargs_of(pr.cfg)
-    kw.update(load=float(load), randomize=False)
+    kw = resolve.env_kwargs(pr.cfg, load=float(load), randomize=False)
     venv = make_sb3_vec_env(n_seeds, seed=seed, info_keys=POLICY_INFO_KEYS, **kw)
     env = venv
     if pr.norm_path is not None:
@@ -227,15 +240,44 @@ def rollout_policy(pr: PolicyRun, load: float, n_seeds: int, seed: int = 12345) 
 
 
 def parse_loads(text: str) -> list[float]:
-    """'0:7:8' (start:stop:count, inclusive) or '0,2,4'."""
-    try:
-        if ":" in text:
-            lo, hi, n = text.split(":")
-            return [float(x) for x in np.linspace(float(lo), float(hi), int(n))]
-        return [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise EvalError(f"--loads {text!r}: expected start:stop:count or a comma list") \
-            from None
+    """'0:7:8' (start:stop:count, inclusive) or '0,2,4': finite loads in [0, LOAD_MAX] N,
+    at most MAX_LOADS of them. LoadsError (a ValueError) naming the format and range."""
+    lmax = resolve.LOAD_MAX
+    fmt = (f"expected start:stop:count (count an integer in [1, {MAX_LOADS}]) or a comma "
+           f"list, e.g. 0:7:8 or 0,2,4, of loads in [0, {lmax:g}] N")
+
+    def bad(why: str) -> LoadsError:
+        return LoadsError(f"--loads {text!r}: {why}; {fmt}")
+
+    def number(x: str) -> float:
+        try:
+            v = float(x)
+        except ValueError:
+            raise bad(f"{x.strip()!r} is not a number") from None
+        if not math.isfinite(v) or not 0.0 <= v <= lmax:
+            raise bad(f"load {x.strip()} N is outside [0, {lmax:g}] N")
+        return v
+
+    if not isinstance(text, str) or not text.strip():
+        raise bad("no loads given")
+    if ":" in text:
+        parts = text.split(":")
+        if len(parts) != 3:
+            raise bad("a range needs exactly three fields")
+        lo, hi = number(parts[0]), number(parts[1])
+        try:
+            n = int(parts[2])
+        except ValueError:
+            raise bad(f"count {parts[2].strip()!r} is not an integer") from None
+        if not 1 <= n <= MAX_LOADS:
+            raise bad(f"count {n} is outside [1, {MAX_LOADS}]")
+        return [float(x) for x in np.linspace(lo, hi, n)]
+    items = [x for x in text.split(",") if x.strip()]
+    if not items:
+        raise bad("no loads given")
+    if len(items) > MAX_LOADS:
+        raise bad(f"{len(items)} loads, more than {MAX_LOADS}")
+    return [number(x) for x in items]
 
 
 def stall_load(loads, speeds) -> tuple[float, bool]:
@@ -262,8 +304,6 @@ def _nan(x):
 def evaluate(runs: list[PolicyRun], loads, directions, n_seeds: int, out: Path,
              budget: bl.Budget | None = None, log=print, plots: bool = True) -> dict:
     """Evaluate policies and baselines; write results and figures to ``out``."""
-    from piezo_env.task import PiezoLegsConfig
-
     t0 = time.time()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -276,10 +316,7 @@ def evaluate(runs: list[PolicyRun], loads, directions, n_seeds: int, out: Path,
     settings = []
     env_cfgs = {}
     for d in directions:
-        kw = env_kwargs_of(base_cfg)
-        kw.update(direction=d, randomize=False)
-        kw.pop("load", None)
-        ec = PiezoLegsConfig.from_kwargs(**kw)
+        ec = resolve.env_config(base_cfg, direction=d, randomize=False, load=None)
         env_cfgs[d] = ec
         settings.append(bl.SweepSettings(
             loads=tuple(loads), direction=d, load_range=tuple(ec.load_range),
@@ -307,7 +344,7 @@ def evaluate(runs: list[PolicyRun], loads, directions, n_seeds: int, out: Path,
         details[d] = _baseline_details(params, settings[directions.index(d)], sweeps[d], loads)
     # --- policies
     for pr in runs:
-        d = pr.cfg.env_kwargs().get("direction", "lift")
+        d = resolve.env_config(pr.cfg).direction
         if d not in directions:
             log(f"{pr.name}: trained for {d!r}, not among the evaluated directions; skipped")
             continue
@@ -508,14 +545,14 @@ def main(argv=None) -> int:
     ap.add_argument("--no-plots", action="store_true")
     a = ap.parse_args(argv)
     try:
-        if a.seeds < 1:
-            raise EvalError("--seeds must be >= 1")
+        if not 1 <= a.seeds <= MAX_SEEDS:
+            raise EvalError(f"--seeds {a.seeds}: must be an integer in [1, {MAX_SEEDS}]")
         loads = parse_loads(a.loads)
-        if not loads or min(loads) < 0:
-            raise EvalError(f"--loads {a.loads!r}: loads must be >= 0 N")
         many = len(a.runs) > 1
         runs = [resolve_run(r, a.model, f"ppo:{Path(r).name}" if many else "ppo")
                 for r in a.runs]
+        out = Path(a.out) if a.out else (runs[0].run / "eval" if runs else Path("runs/eval"))
+        resolve.check_output_dir(out, "--out")
         for pr in runs:
             pr.model = load_model(pr.model_path, device="cpu")
         if a.direction == "both":
@@ -523,9 +560,8 @@ def main(argv=None) -> int:
         elif a.direction:
             dirs = [a.direction]
         else:
-            dirs = sorted({p.cfg.env_kwargs().get("direction", "lift") for p in runs}
+            dirs = sorted({resolve.env_config(p.cfg).direction for p in runs}
                           or {"lift"}, key=["lift", "lower"].index)
-        out = Path(a.out) if a.out else (runs[0].run / "eval" if runs else Path("runs/eval"))
         budget = bl.Budget.quick() if a.quick_baselines else None
         res = evaluate(runs, loads, dirs, a.seeds, out, budget=budget,
                        plots=not a.no_plots)

@@ -15,7 +15,7 @@ the dotted key and the nearest valid key::
     eval: {freq: 20000, n_episodes: 4}
 
 The ``env`` mapping holds keyword arguments of the environment: its keys are those of
-:class:`piezo_env.task.PiezoLegsConfig` and the env validates their values. ``--set
+:class:`piezo_env.config.PiezoLegsConfig` and the env validates their values. ``--set
 key=value`` overrides use the same dotted keys (``--set ppo.learning_rate=1e-3``), the
 value read as YAML.
 """
@@ -33,6 +33,12 @@ from typing import Any, Literal
 import yaml
 
 ENV_IDS = ("PiezoLegs-v0", "PiezoLegsWaveform-v0")
+CONFIG_FILE = "config.yaml"
+"""Name of the resolved config inside a run directory."""
+SEED_MAX = 2**32 - 1
+"""Largest seed (numpy and torch take 0 .. 2**32 - 1)."""
+DEVICES = ("auto", "cpu", "cuda", "mps")
+"""Torch devices of the policy (or 'cuda:N')."""
 
 
 class ConfigError(ValueError):
@@ -128,7 +134,7 @@ class TrainConfig:
     """Gymnasium id: 'PiezoLegs-v0' (channels, 25 us control) or 'PiezoLegsWaveform-v0'
     (one waveform table and frequency per drive cycle)."""
     env: dict[str, Any] = field(default_factory=dict)
-    """Keyword arguments of the env (keys of piezo_env.task.PiezoLegsConfig)."""
+    """Keyword arguments of the env (keys of piezo_env.config.PiezoLegsConfig)."""
     n_envs: int = 16
     """Parallel motors of the training VecEnv (batched physics)."""
     total_timesteps: int = 200_000
@@ -157,13 +163,11 @@ class TrainConfig:
         return _plain(dataclasses.asdict(self))
 
     def env_kwargs(self) -> dict:
-        """Env keyword arguments including the action mode implied by env_id."""
-        kw = dict(self.env)
-        if self.env_id == "PiezoLegsWaveform-v0":
-            kw.setdefault("action_mode", "waveform")
-        if "load_range" in kw and isinstance(kw["load_range"], list):
-            kw["load_range"] = tuple(kw["load_range"])
-        return kw
+        """Env keyword arguments: the registration defaults of env_id, then ``env``
+        (see :func:`agents.rl.resolve.env_kwargs`)."""
+        from agents.rl.resolve import env_kwargs
+
+        return env_kwargs(self)
 
 
 def _plain(x):
@@ -193,7 +197,7 @@ def all_keys(cls=TrainConfig, prefix: str = "") -> list[str]:
 
 def env_fields() -> tuple[str, ...]:
     """Keyword arguments the env accepts (from its typed config)."""
-    from piezo_env.task import PiezoLegsConfig
+    from agents.rl.resolve import PiezoLegsConfig
 
     return tuple(k for k in PiezoLegsConfig.field_names() if k not in ("params", "render_mode"))
 
@@ -304,7 +308,7 @@ def _build(cls, data, prefix: str, where: str):
 
 
 def _check_env(cfg: TrainConfig, where: str) -> None:
-    from piezo_env.task import PiezoLegsConfig
+    from agents.rl.resolve import env_kwargs
 
     allowed = env_fields()
     for k in cfg.env:
@@ -316,22 +320,78 @@ def _check_env(cfg: TrainConfig, where: str) -> None:
         raise ConfigError(f"{where}: key 'env.action_mode' must be 'waveform' (or absent) "
                           "for env_id PiezoLegsWaveform-v0")
     try:
-        PiezoLegsConfig.from_kwargs(**cfg.env_kwargs())
+        env_kwargs(cfg)
     except (ValueError, TypeError) as e:
         raise ConfigError(f"{where}: env: {e}") from None
+
+
+def _check_ranges(cfg: TrainConfig, where: str) -> None:
+    """Value ranges of every non-env key (the env checks its own)."""
+    import math
+
+    def need(key: str, ok: bool, rule: str) -> None:
+        if not ok:
+            value = cfg
+            for part in key.split("."):
+                value = getattr(value, part)
+            raise ConfigError(f"{where}: key '{key}' = {value!r} is out of range: it must "
+                              f"be {rule}")
+
+    def finite(x) -> bool:
+        return isinstance(x, (int, float)) and math.isfinite(x)
+
+    p, pol, n, e = cfg.ppo, cfg.policy, cfg.normalize, cfg.eval
+    need("n_envs", cfg.n_envs >= 1, "an integer >= 1")
+    need("total_timesteps", cfg.total_timesteps >= 1, "an integer >= 1")
+    need("seed", 0 <= cfg.seed <= SEED_MAX, f"an integer in [0, {SEED_MAX}] (2**32 - 1)")
+    need("torch_threads", cfg.torch_threads >= 0,
+         "an integer >= 1, or 0 for torch's default")
+    need("checkpoint_freq", cfg.checkpoint_freq >= 0, "an integer >= 0 (0: no checkpoints)")
+    dev = cfg.device
+    need("device", dev in DEVICES or (dev.startswith("cuda:") and dev[5:].isdigit()),
+         "one of " + ", ".join(repr(d) for d in DEVICES) + " or 'cuda:N'")
+    need("ppo.learning_rate", finite(p.learning_rate) and p.learning_rate > 0,
+         "a finite number > 0")
+    need("ppo.n_steps", p.n_steps >= 2, "an integer >= 2")
+    need("ppo.batch_size", p.batch_size >= 2, "an integer >= 2")
+    rollout = p.n_steps * cfg.n_envs
+    need("ppo.batch_size", p.batch_size <= rollout,
+         f"at most the rollout size n_steps * n_envs = {p.n_steps} * {cfg.n_envs} = "
+         f"{rollout}")
+    need("ppo.batch_size", rollout % p.batch_size != 1,
+         f"such that the rollout size n_steps * n_envs = {rollout} does not leave a "
+         "minibatch of a single sample (ideally a divisor of it)")
+    need("ppo.n_epochs", p.n_epochs >= 1, "an integer >= 1")
+    need("ppo.gamma", finite(p.gamma) and 0 < p.gamma <= 1, "in (0, 1]")
+    need("ppo.gae_lambda", finite(p.gae_lambda) and 0 <= p.gae_lambda <= 1, "in [0, 1]")
+    need("ppo.clip_range", finite(p.clip_range) and p.clip_range > 0, "a finite number > 0")
+    need("ppo.ent_coef", finite(p.ent_coef) and p.ent_coef >= 0, "a finite number >= 0")
+    need("ppo.vf_coef", finite(p.vf_coef) and p.vf_coef >= 0, "a finite number >= 0")
+    need("ppo.max_grad_norm", finite(p.max_grad_norm) and p.max_grad_norm > 0,
+         "a finite number > 0")
+    need("ppo.target_kl", p.target_kl is None or (finite(p.target_kl) and p.target_kl > 0),
+         "null (no early stop) or a finite number > 0")
+    need("ppo.sde_sample_freq", p.sde_sample_freq >= -1,
+         "an integer >= 1, or -1 (once per rollout)")
+    for name in ("net_arch", "vf_arch"):
+        arch = getattr(pol, name)
+        for i, w in enumerate(arch or ()):
+            if w < 1:
+                raise ConfigError(f"{where}: key 'policy.{name}[{i}]' = {w!r} is out of "
+                                  "range: layer widths must be integers >= 1")
+    need("policy.log_std_init", finite(pol.log_std_init), "a finite number")
+    need("normalize.clip_obs", finite(n.clip_obs) and n.clip_obs > 0, "a finite number > 0")
+    need("normalize.clip_reward", finite(n.clip_reward) and n.clip_reward > 0,
+         "a finite number > 0")
+    need("eval.freq", e.freq >= 0, "an integer >= 0 (0: no evaluation)")
+    need("eval.n_episodes", e.n_episodes >= 1, "an integer >= 1")
 
 
 def from_dict(data: dict, where: str = "<config>") -> TrainConfig:
     """A validated :class:`TrainConfig` from plain data."""
     cfg = _build(TrainConfig, data, "", where)
+    _check_ranges(cfg, where)
     _check_env(cfg, where)
-    for name in ("n_envs", "total_timesteps"):
-        if getattr(cfg, name) < 1:
-            raise ConfigError(f"{where}: key '{name}' must be >= 1")
-    if cfg.ppo.n_steps < 2 or cfg.ppo.batch_size < 2:
-        raise ConfigError(f"{where}: keys 'ppo.n_steps' and 'ppo.batch_size' must be >= 2")
-    if cfg.eval.freq < 0 or cfg.checkpoint_freq < 0:
-        raise ConfigError(f"{where}: keys 'eval.freq' and 'checkpoint_freq' must be >= 0")
     return cfg
 
 
@@ -371,7 +431,14 @@ def load_config(path, overrides: list[str] | None = None) -> TrainConfig:
     if not path.is_file():
         raise ConfigError(f"config file {path} does not exist")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {e.start}: {e.reason}); a config "
+                          "must be a UTF-8 YAML file") from None
+    except OSError as e:
+        raise ConfigError(f"config file {path} cannot be read: {e.strerror or e}") from None
+    try:
+        data = yaml.safe_load(text) or {}
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(data, dict):
@@ -380,9 +447,14 @@ def load_config(path, overrides: list[str] | None = None) -> TrainConfig:
     return from_dict(apply_overrides(data, overrides or []), where)
 
 
+def config_text(cfg: TrainConfig) -> str:
+    """The resolved config as YAML text."""
+    return yaml.safe_dump(cfg.to_dict(), sort_keys=False)
+
+
 def save_config(cfg: TrainConfig, path) -> None:
     """Write the resolved config as YAML."""
-    Path(path).write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+    Path(path).write_text(config_text(cfg), encoding="utf-8")
 
 
 def describe(cls=TrainConfig, prefix: str = "") -> str:

@@ -103,3 +103,67 @@ def test_shipped_configs_are_valid():
     assert {"ppo_quick.yaml", "ppo_lift.yaml", "ppo_lower.yaml", "ppo_waveform.yaml"} <= set(names)
     for p in root.glob("*.yaml"):
         load_config(p)
+
+
+@pytest.mark.parametrize("data, key, rule", [
+    ({"ppo": {"gamma": 0.0}}, "ppo.gamma", "(0, 1]"),
+    ({"ppo": {"gamma": 1.5}}, "ppo.gamma", "(0, 1]"),
+    ({"ppo": {"gae_lambda": -0.1}}, "ppo.gae_lambda", "[0, 1]"),
+    ({"ppo": {"gae_lambda": 1.01}}, "ppo.gae_lambda", "[0, 1]"),
+    ({"ppo": {"ent_coef": -0.01}}, "ppo.ent_coef", ">= 0"),
+    ({"ppo": {"ent_coef": float("nan")}}, "ppo.ent_coef", "finite"),
+    ({"ppo": {"vf_coef": float("inf")}}, "ppo.vf_coef", "finite"),
+    ({"ppo": {"vf_coef": -1}}, "ppo.vf_coef", ">= 0"),
+    ({"ppo": {"n_epochs": 0}}, "ppo.n_epochs", ">= 1"),
+    ({"ppo": {"learning_rate": 0.0}}, "ppo.learning_rate", "> 0"),
+    ({"ppo": {"learning_rate": -1e-3}}, "ppo.learning_rate", "> 0"),
+    ({"ppo": {"learning_rate": "nan"}}, "ppo.learning_rate", "finite"),
+    ({"ppo": {"learning_rate": float("inf")}}, "ppo.learning_rate", "finite"),
+    ({"ppo": {"clip_range": 0.0}}, "ppo.clip_range", "> 0"),
+    ({"ppo": {"max_grad_norm": 0.0}}, "ppo.max_grad_norm", "> 0"),
+    ({"ppo": {"target_kl": -0.1}}, "ppo.target_kl", "> 0"),
+    ({"ppo": {"sde_sample_freq": -2}}, "ppo.sde_sample_freq", "-1"),
+    ({"ppo": {"n_steps": 1}}, "ppo.n_steps", ">= 2"),
+    ({"ppo": {"batch_size": 1}}, "ppo.batch_size", ">= 2"),
+    ({"n_envs": 2, "ppo": {"n_steps": 4, "batch_size": 16}}, "ppo.batch_size",
+     "n_steps * n_envs"),
+    ({"n_envs": 3, "ppo": {"n_steps": 3, "batch_size": 4}}, "ppo.batch_size",
+     "single sample"),
+    ({"policy": {"net_arch": [64, 0]}}, "policy.net_arch[1]", ">= 1"),
+    ({"policy": {"vf_arch": [-3]}}, "policy.vf_arch[0]", ">= 1"),
+    ({"policy": {"log_std_init": float("nan")}}, "policy.log_std_init", "finite"),
+    ({"normalize": {"clip_obs": 0.0}}, "normalize.clip_obs", "> 0"),
+    ({"normalize": {"clip_reward": -1.0}}, "normalize.clip_reward", "> 0"),
+    ({"eval": {"n_episodes": 0}}, "eval.n_episodes", ">= 1"),
+    ({"eval": {"freq": -1}}, "eval.freq", ">= 0"),
+    ({"device": "gpu"}, "device", "'cuda:N'"),
+    ({"device": "cuda:x"}, "device", "'cuda:N'"),
+    ({"torch_threads": -1}, "torch_threads", ">= 1"),
+    ({"n_envs": 0}, "n_envs", ">= 1"),
+    ({"total_timesteps": 0}, "total_timesteps", ">= 1"),
+    ({"checkpoint_freq": -5}, "checkpoint_freq", ">= 0"),
+    ({"seed": -1}, "seed", "4294967295"),
+    ({"seed": 2**32}, "seed", "4294967295"),
+])
+def test_out_of_range_value_names_key_and_range(data, key, rule):
+    with pytest.raises(ConfigError) as e:
+        from_dict(data, "cfg.yaml")
+    msg = str(e.value)
+    assert "cfg.yaml" in msg and f"'{key}'" in msg and "out of range" in msg
+    assert rule in msg
+
+
+@pytest.mark.parametrize("data", [
+    {"seed": 0}, {"seed": 2**32 - 1}, {"device": "cuda:1"}, {"device": "auto"},
+    {"ppo": {"gamma": 1.0, "gae_lambda": 0.0, "target_kl": 0.02}},
+    {"torch_threads": 0}, {"policy": {"net_arch": []}},
+])
+def test_boundary_values_are_valid(data):
+    from_dict(data)
+
+
+def test_config_file_not_utf8(tmp_path):
+    bad = tmp_path / "latin1.yaml"
+    bad.write_bytes("env: {direction: lift}  # caf\xe9\n".encode("latin-1"))
+    with pytest.raises(ConfigError, match="latin1.yaml.*not UTF-8"):
+        load_config(bad)

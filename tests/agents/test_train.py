@@ -92,3 +92,45 @@ def test_cli_errors(tiny_config, tmp_path, capsys):
     assert "'ppo.batch_sise'" in err and "'ppo.batch_size'" in err
     assert main(["--resume", str(tmp_path / "norun")]) == 2
     assert "config.yaml does not exist" in capsys.readouterr().err
+
+
+def test_resume_applies_overridden_hyperparameters(trained_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(trained_run, run)
+    assert main(["--resume", str(run), "--set", "total_timesteps=4096",
+                 "--set", "ppo.learning_rate=0.05", "--set", "ppo.n_epochs=7",
+                 "--set", "ppo.clip_range=0.1", "--set", "ppo.ent_coef=0.01"]) == 0
+    cfg = load_config(run / "config.yaml")
+    assert cfg.ppo.learning_rate == 0.05 and cfg.ppo.n_epochs == 7
+    model = load_model(run / "final_model.zip")
+    assert model.n_epochs == 7 and model.ent_coef == 0.01
+    assert model.clip_range(1.0) == pytest.approx(0.1)
+    assert model.lr_schedule(1.0) == pytest.approx(0.05)  # the linear schedule's start
+    seg = [r for r in _rows(run / "logs" / "resume-1" / "progress.csv")
+           if r.get("train/learning_rate")]
+    n, lr = int(seg[0]["time/total_timesteps"]), float(seg[0]["train/learning_rate"])
+    assert lr == pytest.approx(0.05 * (1 - (n - 1024) / 4096), rel=0.3)
+    assert float(seg[0]["train/clip_range"]) == pytest.approx(0.1)  # constant schedule
+    # 2 rollouts x 2 epochs before, then 7 epochs per rollout
+    updates = [int(r["train/n_updates"]) for r in seg]
+    assert updates[0] == 4 + 7
+
+
+def test_resume_with_changed_spaces_without_normalisation(tiny_config, tmp_path, capsys):
+    import hashlib
+
+    run = tmp_path / "run"
+    assert main(["--config", str(tiny_config), "--out", str(run), "--set",
+                 "total_timesteps=1024", "--set", "eval.freq=0", "--set", "normalize.obs=false",
+                 "--set", "normalize.reward=false"]) == 0
+
+    def tree():
+        return {str(p): hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
+                for p in sorted(run.rglob("*"))}
+
+    before = tree()
+    assert main(["--resume", str(run), "--set", "total_timesteps=2048",
+                 "--set", "env.observe=full"]) == 2
+    err = capsys.readouterr().err
+    assert "does not match the model" in err and "cannot change on --resume" in err
+    assert tree() == before
