@@ -90,16 +90,21 @@ def test_render_speed_skips_frames(speed):
     assert env.render().shape == (320, 480, 3)  # rgb_array still renders on every call
 
 
-def test_record_frames_of_a_policy():
-    """The README's recipe without a video writer: the frames of one episode at a chosen
-    slow-down (render_speed=1e-3: 1000 x; 30 frames per simulated ms)."""
+def test_record_frames_of_a_policy(tmp_path):
+    """The README's recipe without a video writer: a saved SB3 policy, the frames of one
+    episode at a chosen slow-down (render_speed=1e-3: 1000 x; 30 frames per simulated ms)."""
+    from stable_baselines3 import PPO
+
+    PPO("MlpPolicy", PiezoLegsEnv(), n_steps=8, batch_size=8, device="cpu").save(
+        tmp_path / "model.zip")
+    model = PPO.load(tmp_path / "model.zip", device="cpu")
     env = gym.make("PiezoLegs-v0", render_mode="rgb_array", render_speed=1e-3,
                    episode_duration=2e-3, load=1.0)
     obs, _ = env.reset(seed=0)
     frames = [env.render()]
     done = False
     while not done:
-        obs, r, te, tr, info = env.step(env.action_space.sample())
+        obs, r, te, tr, info = env.step(model.predict(obs, deterministic=True)[0])
         done = te or tr
         if env.unwrapped.frame_due:
             frames.append(env.render())
