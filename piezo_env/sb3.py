@@ -153,9 +153,19 @@ class PiezoLegsSB3VecEnv(VecEnv):
 
     def render(self, mode: str | None = None):
         """render_mode 'human': shows sub-env 0 in the pygame window (None returned);
-        'rgb_array': the sub-envs' frames tiled (SB3's convention)."""
+        'rgb_array': the sub-envs' frames tiled (SB3's convention), or with mode='human'
+        shown tiled in the pygame window."""
         if self.render_mode == "human" and mode in (None, "human"):
             self._show()
+            return None
+        if self.render_mode == "rgb_array" and mode == "human":  # SB3 would need OpenCV
+            from stable_baselines3.common.vec_env.base_vec_env import tile_images
+
+            from .render import HumanWindow
+
+            if self._window is None:
+                self._window = HumanWindow(RENDER_FPS)
+            self._window.show(tile_images(self.get_images()))
             return None
         return super().render(mode)
 

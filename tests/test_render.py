@@ -157,6 +157,11 @@ def test_human_mode_window(monkeypatch):
     sb3.step(np.zeros((2, 4)))
     assert sb3.render() is None and sb3.render("human") is None
     sb3.close()
+    tiled = make_sb3_vec_env(2, render_mode="rgb_array")  # SB3's human view of rgb_array
+    tiled.reset()
+    assert tiled.render().shape == (640, 480, 3)  # SB3 tiles 2 frames in a 2 x 1 grid
+    assert tiled.render("human") is None
+    tiled.close()
 
 
 def test_human_mode_without_pygame(monkeypatch):
