@@ -173,9 +173,10 @@ def _check_keys(data: dict, allowed, where: str) -> None:
         raise SweepError(f"{where} must be a mapping, got {data!r}")
     for k in data:
         if k not in allowed:
-            raise SweepError(f"unknown key '{where}.{k}'{_nearest(k, allowed)}"
-                             if where != "sweep file" else
-                             f"unknown key '{k}'{_nearest(k, allowed)}")
+            if where == "sweep file":
+                raise SweepError(f"unknown key '{k}'{_nearest(k, allowed)}")
+            full = [f"{where}.{a}" for a in allowed]
+            raise SweepError(f"unknown key '{where}.{k}'{_nearest(f'{where}.{k}', full)}")
 
 
 def _resolve_path(p, sweep_path: Path | None, key: str) -> str:
@@ -478,11 +479,7 @@ def _check_search(search, sw: Sweep) -> dict:
 
         def probe(values, k=k):
             for v in values:
-                try:
-                    build_config(sw.base, {**sw.fixed, k: v},
-                                 f"search.space.{k} (value {v!r})")
-                except SweepError as e:
-                    raise SweepError(f"search.space.{k}: {e}") from None
+                build_config(sw.base, {**sw.fixed, k: v}, f"search.space.{k} (value {v!r})")
 
         checked[k] = _check_distribution(k, dist, probe)
     return {"space": checked, "num_samples": n, "metric": metric, "mode": mode, "seed": seed}
@@ -971,6 +968,8 @@ def init_ray(address: str | None = None, num_cpus: int | None = None,
 
     if ray.is_initialized():
         return False
+    # no usage statistics are sent anywhere unless asked for
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     if address:
         log(f"connecting to the Ray cluster at {address}")
         ray.init(address=address)
@@ -1016,7 +1015,8 @@ def run_sweep(sw: Sweep, resume: bool = False, address: str | None = None,
             if p["samples"] and not interrupted:
                 from ray.tune.search.optuna import OptunaSearch
 
-                pts = [{"params": dict(params)} for params, _ in p["evaluated"]]
+                pts = [{f"params/{k}": v for k, v in params.items()}
+                       for params, _ in p["evaluated"]]
                 algo = OptunaSearch(
                     metric=sw.metric, mode=sw.mode, seed=sw.search["seed"],
                     points_to_evaluate=pts or None,
