@@ -99,13 +99,15 @@ class PiezoLegsCore:
         else:
             self.model = motor_tables(c.motor_params, c.dt, c.friction)
 
-    def __getstate__(self):
+    def __getstate__(self):  # the tables and the task are rebuilt from the config
         d = self.__dict__.copy()
         d.pop("model")
+        d.pop("task")
         return d
 
     def __setstate__(self, d):
         self.__dict__.update(d)
+        self.task = make_task(self.config)
         self._build_model()
 
     def _conditions(self, n, load=0.0, preload=None, friction_scale=1.0, actuation=1.0):

@@ -9,15 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_env.calibrate import (
-    FITTED,
-    PAPER_DATA,
-    calibrated_params,
-    calibration_record,
-    fit,
-    model_speeds,
-    params_from_record,
-)
+from piezo_env.calibrate import FITTED, PAPER_DATA, fit, model_speeds
+from piezo_env.physics.params import calibrated_params, calibration_record, params_from_record
 from piezo_env.physics.params import TABLE1
 
 
