@@ -198,21 +198,6 @@ class PiezoLegsCore:
             return s * counter_normal(self.noise_key, self.steps)
         return s * counter_normal(self.noise_key[idx], self.steps[idx])
 
-    # --- actions ---
-    def check_actions(self, actions, shape) -> np.ndarray:
-        """Actions as float64 in [-1, 1]; NaN/inf or a wrong shape: ValueError."""
-        try:
-            a = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError) as e:
-            raise ValueError(f"action {actions!r} is not a numeric array: {e}") from None
-        if a.shape != shape:
-            raise ValueError(f"action must have shape {shape}, got {a.shape}")
-        if not np.isfinite(a).all():
-            where = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
-            raise ValueError(f"action must be finite: NaN or inf at index {where} "
-                             f"(value {a[where]!r})")
-        return np.clip(a, -1.0, 1.0)
-
     # --- the step ---
     def step(self, a: np.ndarray):
         """Advance every motor by one env step with checked actions a (N, A) in [-1, 1].
