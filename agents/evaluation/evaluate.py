@@ -534,7 +534,8 @@ def format_table(result: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="piezo-eval", description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="*", metavar="RUN_DIR", help="training run directories")
-    ap.add_argument("--loads", default="0:7:8", help="start:stop:count or a comma list [N]")
+    ap.add_argument("--loads", default="0:7:8",
+                    help="start:stop:count (count <= 1000) or a comma list, loads in [0, 50] N")
     ap.add_argument("--direction", choices=["lift", "lower", "both"], default=None,
                     help="default: the runs' directions (lift without a run)")
     ap.add_argument("--seeds", type=int, default=3, help="evaluation seeds per load")

@@ -674,13 +674,18 @@ def _flat(d: dict, prefix: str = "") -> dict:
 
 
 def check_resume_changes(old: TrainConfig, new: TrainConfig) -> None:
-    """TrainError naming the first key of FIXED_ON_RESUME that differs."""
+    """TrainError naming the first key of FIXED_ON_RESUME that differs (and reward
+    normalisation switched on for a run saved without any VecNormalize statistics)."""
     a, b = _flat(old.to_dict()), _flat(new.to_dict())
     for key in FIXED_ON_RESUME:
         if a.get(key) != b.get(key):
             raise TrainError(f"--set {key}={b.get(key)!r}: cannot be applied on --resume "
                              f"(the saved model has {a.get(key)!r}; its network is fixed); "
                              "start a new run with another --out to change it")
+    if new.normalize.reward and not (old.normalize.obs or old.normalize.reward):
+        raise TrainError("--set normalize.reward=true: cannot be applied on --resume (the "
+                         "run was trained without VecNormalize statistics); start a new "
+                         "run with another --out to change it")
 
 
 # --------------------------------------------------------------------------- training
@@ -717,7 +722,8 @@ def _prepare(cfg: TrainConfig, run: Path, resume: bool) -> _Setup:
         need_norm = cfg.normalize.obs or cfg.normalize.reward
         cands = checkpoints(run, need_norm)
         if not cands:
-            raise TrainError(f"{run} has no intact checkpoint or final model to resume from")
+            raise TrainError(f"{run} has no intact checkpoint or final model to resume from; "
+                             "start a fresh run with another --out")
         n_prev = cands[0][2]
         if cfg.total_timesteps <= n_prev:
             msg = (f"{run}: already at {n_prev} >= total_timesteps {cfg.total_timesteps}; "
@@ -782,22 +788,23 @@ def train(cfg: TrainConfig, run: Path, resume: bool = False, log=print,
     # --- from here on the run directory is written
     if cfg.torch_threads > 0:
         torch.set_num_threads(cfg.torch_threads)
-    run.mkdir(parents=True, exist_ok=True)
-    atomic_write(run / CONFIG_FILE, _write_text(config_text(cfg)))
     model, venv, eval_env, segment = setup.model, setup.venv, setup.eval_env, setup.segment
-    if resume:
-        log(f"resuming {run} from {setup.resumed_from.name} at {model.num_timesteps} "
-            "timesteps")
-    log_dir = run / "logs" / segment if segment else run / "logs"
-    model.set_logger(configure(str(log_dir), logger_formats()))
     remaining = cfg.total_timesteps - model.num_timesteps
     t0 = time.time()
     start_steps = model.num_timesteps
     stopped: Interrupted | None = None
-    cb = _callbacks(cfg, run, eval_env, segment, cfg.total_timesteps)
-    cb.callbacks.extend(extra_callbacks)
     try:
-        with _stop_on_signals():
+        with _stop_on_signals():  # from the first file written: a signal saves a checkpoint
+            with _signals_held():  # the config is written whole, then a signal stops
+                run.mkdir(parents=True, exist_ok=True)
+                atomic_write(run / CONFIG_FILE, _write_text(config_text(cfg)))
+            if resume:
+                log(f"resuming {run} from {setup.resumed_from.name} at "
+                    f"{model.num_timesteps} timesteps")
+            log_dir = run / "logs" / segment if segment else run / "logs"
+            model.set_logger(configure(str(log_dir), logger_formats()))
+            cb = _callbacks(cfg, run, eval_env, segment, cfg.total_timesteps)
+            cb.callbacks.extend(extra_callbacks)
             model.learn(remaining, callback=cb, reset_num_timesteps=not resume,
                         progress_bar=False)
     except KeyboardInterrupt as e:
@@ -848,7 +855,8 @@ def _update_summary(run: Path, model, wall: float, steps: int, interrupted: bool
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         prog="piezo-train", description="Train PPO on the PiezoLegs env from a YAML config.",
-        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n")[2])
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n\n".join(__doc__.split("\n\n")[2:]).replace("``", ""))
     ap.add_argument("--config", help="YAML config (configs/*.yaml)")
     ap.add_argument("--set", dest="overrides", action="append", default=[],
                     metavar="KEY=VALUE", help="override a config key (dotted, YAML value)")
