@@ -8,6 +8,18 @@ the others are solved by Newton on their linearisation. Laws with internal state
 return the state at the end of the step, updated implicitly over dt. Every array is
 (motors, legs); per-motor coefficients are (motors, 1).
 
+Each law also carries its compiled scalar form, which the ``numba`` backend compiles once
+(a C callback, cached on disk) and calls from its kernel through a function pointer, so a
+new law needs no change in any backend:
+
+* ``constants()``: the law's own parameters, a tuple of floats;
+* ``compiled_eval(v, z, dt, p, out)``: one contact, p -> [slope, mu_max, scale,
+  *constants()] of its motor, writes out[0:3] = (mu, dmu/dv, z at the step end); the same
+  arithmetic as ``__call__``;
+* ``compiled_band(p, out)`` (piecewise-linear laws): writes out[0:2] = ``band``.
+
+p and out are raw float64 pointers (numba ``CPointer``); only element access is used.
+
 Laws:
 * ``slip``: the paper's slip-velocity law mu = k v_s, saturated at +/- mu_max;
   k differs for lifting and lowering (eq. 22/23 slopes).
@@ -19,6 +31,7 @@ Readings, defaults and their provenance: docs/model.md#friction-laws.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -58,6 +71,22 @@ class SlipVelocityLaw:
         dmu = np.where(inside, c.slope * c.scale, 0.0)
         return mu, dmu, z
 
+    def constants(self) -> tuple[float, ...]:
+        return ()
+
+    @staticmethod
+    def compiled_eval(v, z, dt, p, out):
+        slope, mu_max, scale = p[0], p[1], p[2]
+        raw = slope * v
+        out[0] = min(max(raw, -mu_max), mu_max) * scale
+        out[1] = slope * scale if abs(raw) < mu_max else 0.0
+        out[2] = z
+
+    @staticmethod
+    def compiled_band(p, out):
+        out[0] = p[0] * p[2]
+        out[1] = p[1] * p[2]
+
 
 class CoulombLaw:
     """Regularised Coulomb: mu = mu_c * clip(v_s / v_reg, -1, 1).
@@ -82,6 +111,22 @@ class CoulombLaw:
         mu = self.mu_c * np.clip(u, -1.0, 1.0) * c.scale
         dmu = np.where(np.abs(u) < 1.0, self.mu_c / self.v_reg, 0.0) * c.scale
         return mu, dmu, z
+
+    def constants(self) -> tuple[float, ...]:
+        return (self.mu_c, self.v_reg)
+
+    @staticmethod
+    def compiled_eval(v, z, dt, p, out):
+        scale, mu_c, v_reg = p[2], p[3], p[4]
+        u = v / v_reg
+        out[0] = mu_c * min(max(u, -1.0), 1.0) * scale
+        out[1] = (mu_c / v_reg if abs(u) < 1.0 else 0.0) * scale
+        out[2] = z
+
+    @staticmethod
+    def compiled_band(p, out):
+        out[0] = p[3] / p[4] * p[2]
+        out[1] = p[3] * p[2]
 
 
 class LuGreLaw:
@@ -113,6 +158,26 @@ class LuGreLaw:
         mu = (self.s0 * z1 + self.s1 * (z1 - z) / dt + self.s2 * v) * c.scale
         dmu = ((self.s0 + self.s1 / dt) * dz1 + self.s2) * c.scale
         return mu, dmu, z1
+
+    def constants(self) -> tuple[float, ...]:
+        return (self.s0, self.s1, self.s2, self.mu_c, self.mu_s, self.vs)
+
+    @staticmethod
+    def compiled_eval(v, z, dt, p, out):
+        scale, s0, s1, s2, mu_c, mu_s, vs = p[2], p[3], p[4], p[5], p[6], p[7], p[8]
+        u = v / vs
+        ex = math.exp(-(u * u))
+        g = mu_c + (mu_s - mu_c) * ex
+        dg = (mu_s - mu_c) * ex * (-2.0 * v / (vs * vs))
+        av = abs(v)
+        sgn = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+        den = 1.0 + dt * s0 * av / g
+        dden = dt * s0 * (sgn / g - av * dg / (g * g))
+        z1 = (z + dt * v) / den
+        dz1 = (dt * den - (z + dt * v) * dden) / (den * den)
+        out[0] = (s0 * z1 + s1 * (z1 - z) / dt + s2 * v) * scale
+        out[1] = ((s0 + s1 / dt) * dz1 + s2) * scale
+        out[2] = z1
 
 
 LAWS = {"slip": SlipVelocityLaw, "coulomb": CoulombLaw, "lugre": LuGreLaw}
