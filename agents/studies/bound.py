@@ -48,9 +48,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import scipy.optimize
 
 from agents.openloop import baselines as bl
+from agents.openloop.optimise import Method, Search, run_searches
 from piezo_env.physics import DEFAULT_DT, LegFEM, MotorParams, reduce_leg
 from piezo_env.physics.driver import limit_targets
 
@@ -399,6 +399,11 @@ class BoundBudget:
 # --------------------------------------------------------------------------- optimisation
 
 
+METHOD = Method(recombination=0.9, xatol=1e-4, fatol=1e-4, adaptive=True,
+                maxfev_per_iter=2, clip_nm_start=True, evaluate_starts=True)
+"""The general-drive search's differential evolution + Nelder-Mead settings."""
+
+
 def optimise(params: MotorParams, problems: list[dict], budget: BoundBudget, log=print,
              tag: str = "") -> list[dict]:
     """Maximise the lifting speed for several problems in lock-step (one batched physics
@@ -429,44 +434,16 @@ def optimise(params: MotorParams, problems: list[dict], budget: BoundBudget, log
     if any(lm.voltage_min != lims[0].voltage_min or lm.voltage_max != lims[0].voltage_max
            or lm.current_limit != lims[0].current_limit for lm in lims):
         raise ValueError("problems optimised together must share voltage range and slew")
-    rng = np.random.default_rng(b.seed)
-
-    def job_for(i, p):
-        sp: Space = p["space"]
-        lo, hi = los[i], his[i]
-        seed_rng = np.random.default_rng(rng.integers(2**31))
-
-        def job(obj_vec, obj_scalar):
-            pop = max(5, int(p["popsize"]))
-            u = (seed_rng.permuted(np.tile(np.arange(pop), (sp.dim, 1)), axis=1).T
-                 + seed_rng.random((pop, sp.dim))) / pop
-            init = lo + u * (hi - lo)  # Latin hypercube
-            seeds = [sp.to_x(d) for d in p["seeds"]][:pop]
-            for j, x0 in enumerate(seeds):
-                init[j] = x0
-            seed_vals = -obj_vec(np.array(seeds).T) if seeds else np.array([np.nan])
-            de = scipy.optimize.differential_evolution(
-                obj_vec, sp.bounds(), init=init, maxiter=int(p["maxiter"]), polish=False,
-                tol=0.0, vectorized=True, updating="deferred",
-                seed=int(seed_rng.integers(2**31)), mutation=(0.5, 1.0), recombination=0.9)
-            x_de = np.clip(de.x, lo, hi)
-            nm = scipy.optimize.minimize(
-                obj_scalar, x_de, method="Nelder-Mead", bounds=sp.bounds(),
-                options={"maxiter": int(p["nm_iter"]), "maxfev": int(2 * p["nm_iter"]),
-                         "xatol": 1e-4, "fatol": 1e-4, "adaptive": True,
-                         "initial_simplex": bl._simplex(x_de, lo, hi)})
-            best = nm if nm.fun <= de.fun else de
-            return {"drive": sp.to_drive(np.clip(best.x, lo, hi)), "value": float(-best.fun),
-                    "de_value": float(-de.fun), "seed_value": float(np.nanmax(seed_vals)),
-                    "nfev": int(de.nfev + nm.nfev)}
-        return job
-
+    searches = [Search(p["space"].bounds(), [p["space"].to_x(d) for d in p["seeds"]],
+                       int(p["popsize"]), int(p["maxiter"]), int(p["nm_iter"]))
+                for p in problems]
     t0 = time.time()
-    ls = bl.Lockstep(batch_fn)
-    out = ls.run([job_for(i, p) for i, p in enumerate(problems)])
+    found, ls = run_searches(batch_fn, searches, METHOD, b.seed)
     log(f"  {tag}: {len(problems)} problems, {ls.rounds} rounds, {ls.evaluations} "
         f"candidates, {time.time() - t0:.1f} s")
-    return out
+    return [{"drive": p["space"].to_drive(r["x"]), "value": r["value"],
+             "de_value": r["de_value"], "seed_value": r["seed_value"], "nfev": r["nfev"]}
+            for p, r in zip(problems, found, strict=True)]
 
 
 # --------------------------------------------------------------------------- description

@@ -7,12 +7,36 @@ import numpy as np
 import pytest
 
 from agents.openloop import baselines as bl
+from agents.openloop import registry
+from agents.openloop.optimise import Lockstep
 from piezo_env.physics import Trapezoid, simulate
 from piezo_env.physics.params import calibrated_params
 
 P = calibrated_params()
 LIM = bl.DriverLimits()
 
+
+def test_registry_orders_and_labels_the_baselines():
+    assert bl.BASELINES == tuple(registry.REGISTRY) == (
+        "paper", "sinusoid", "tuned", "optimised_range", "optimised")
+    assert bl.LABELS == {n: b.label for n, b in registry.REGISTRY.items()}
+
+
+def test_sweep_context_builds_each_baseline_once(monkeypatch):
+    """A builder's drives are built on first use and shared; a cycle is an error."""
+    calls = []
+
+    def build(ctx):
+        calls.append(1)
+        return [bl.PAPER] * len(ctx.loads)
+
+    reg = {**registry.REGISTRY, "twice": registry.Baseline("x", build),
+           "loop": registry.Baseline("y", lambda ctx: ctx.get("loop"))}
+    monkeypatch.setattr(registry, "REGISTRY", reg)
+    ctx = registry.SweepContext(P, bl.SweepSettings(loads=(0.0, 1.0), direction="lift"))
+    assert ctx.get("twice") == [bl.PAPER] * 2 and ctx.get("twice") and len(calls) == 1
+    with pytest.raises(ValueError, match="depends on itself"):
+        ctx.get("loop")
 
 
 def test_drive_voltages_respect_the_limits():
@@ -79,7 +103,7 @@ def test_lockstep_gathers_calls():
         return lambda vec, scalar: scipy.optimize.minimize(
             scalar, [0.0], method="Nelder-Mead", options={"maxiter": 30}).x[0]
 
-    out = bl.Lockstep(batch).run([job(1), job(2), job(3)])
+    out = Lockstep(batch).run([job(1), job(2), job(3)])
     assert np.allclose(out, [0, 1, 2], atol=1e-2)
     assert max(calls) == 3  # the three optimisers were evaluated together
 

@@ -4,13 +4,15 @@ four-channel drive against the baselines' evaluation path."""
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from agents.openloop import baselines as bl
 from agents.studies import bound as bd
-from piezo_env.calibrate import calibrated_params
+from piezo_env.physics.params import calibrated_params
 
 P = calibrated_params()
 LIM = bl.DriverLimits()
@@ -114,3 +116,46 @@ def test_tiny_study_runs(tmp_path, monkeypatch):
         # peaks may pass the free-tip ceiling (elastic rebound of the legs), not by much
         assert r["tip_check"]["peak_tip_velocity_mm_s"] <= r["free_tip_ceiling_mm_s"] * 1.3
     assert "5000" in bd.format_table(out)
+
+
+# --------------------------------------------------------------------------- reference
+# ``tests/reference/bound_optimise.json`` was written by ``python tests/agents/test_bound.py``
+# (the writer at the bottom) from the optimiser as it was before it shared its differential
+# evolution + Nelder-Mead job with the baselines' optimiser.
+REFERENCE = Path(__file__).parents[1] / "reference" / "bound_optimise.json"
+
+
+def _reference_case() -> list[dict]:
+    """Tiny-budget lock-step runs: two problems in the Fourier space (two frequency caps)
+    started from a slow drive, then one in the table space; drives, values and evaluation
+    counts as JSON data (the seeds do not win, so every draw and call shows)."""
+    b = bd.BoundBudget.named("tiny")
+    lim_hi = dataclasses.replace(LIM, max_frequency=5000.0)
+    four = bd.Space("fourier", 2, LIM, 800.0)
+    four_hi = bd.Space("fourier", 2, lim_hi, 800.0)
+    table = bd.Space("table", 8, LIM, 800.0)
+    slow = bd.from_spec(bl.DriveSpec("trapezoid", 900.0, 40.0, 180.0, 0.25), LIM,
+                        "fourier", 2, 1.0)
+    probs = [{"space": four, "load": 2.0, "seeds": [slow], "popsize": 8, "maxiter": 2,
+              "nm_iter": 6},
+             {"space": four_hi, "load": 4.0, "seeds": [slow], "popsize": 8, "maxiter": 2,
+              "nm_iter": 6}]
+    out = bd.optimise(P, probs, b, log=lambda *a: None)
+    probs_t = [{"space": table, "load": 0.0,
+                "seeds": [bd.resample(out[0]["drive"], "table", 8)],
+                "popsize": 8, "maxiter": 2, "nm_iter": 6}]
+    out += bd.optimise(P, probs_t, b, log=lambda *a: None)
+    return [{**r, "drive": r["drive"].to_dict()} for r in out]
+
+
+def test_optimiser_reproduces_the_reference():
+    """The shared DE + Nelder-Mead job gives the pre-refactoring optimiser's results
+    exactly: the same random draws, scipy calls and options."""
+    want = json.loads(REFERENCE.read_text())
+    got = json.loads(json.dumps(_reference_case()))
+    assert got == want
+
+
+if __name__ == "__main__":
+    REFERENCE.write_text(json.dumps(_reference_case(), indent=1) + "\n")
+    print(f"written {REFERENCE}")
