@@ -220,5 +220,12 @@ def _per_motor(name: str, value, n: int, lo: float, hi: float) -> np.ndarray:
 
 @lru_cache(maxsize=32)
 def motor_tables(params: MotorParams, dt, friction: str = "slip") -> MotorTables:
-    """Cached :class:`MotorTables` for (params, dt, friction); dt: a step or a tuple [s]."""
-    return MotorTables(params, dt, friction)
+    """Cached :class:`MotorTables` for (params, dt, friction); dt: a step or a tuple [s].
+
+    Built with one BLAS thread (a few ms): threaded BLAS on these small eigen- and
+    exponential problems only spins, and many processes building at once (subprocess
+    vector envs) then starve each other."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1, user_api="blas"):
+        return MotorTables(params, dt, friction)

@@ -96,8 +96,11 @@ def baseline_cases() -> dict[str, np.ndarray]:
     import os
     import tempfile
 
-    from agents import baselines as bl
-    from piezo_env.calibrate import calibrated_params
+    try:  # the layout before and after agents/ was cut by purpose
+        from agents.openloop import baselines as bl
+    except ImportError:
+        from agents import baselines as bl
+    from piezo_env.physics.params import calibrated_params
 
     os.environ["PIEZO_BASELINE_CACHE"] = tempfile.mkdtemp()
     params = calibrated_params()

@@ -7,6 +7,7 @@ loop over them). The physics is described in :mod:`piezo_env.physics.kernel`.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from functools import lru_cache
 
 import numpy as np
@@ -21,6 +22,42 @@ from ..kernel import (
     MotorTables,
     StepOutputs,
 )
+
+_BLAS: list | None = None
+
+
+BLAS_SWITCH_WORK = 256
+"""Motor-steps from which a run switches BLAS to one thread (a switch costs ~25 us)."""
+
+
+@contextmanager
+def one_blas_thread(work: int = BLAS_SWITCH_WORK):
+    """Run the block with one BLAS thread, then restore the process's setting.
+
+    The step's matrix products are small ((4 M, ~16) @ (~16, ~15)); threaded BLAS only
+    loses on them, and its spinning threads slow every other process on a busy machine
+    (many vectorised envs, subprocess workers). The library handles are found once
+    (threadpoolctl). Switching costs ~25 us, so runs of fewer than
+    :data:`BLAS_SWITCH_WORK` motor-steps (``work``) leave the setting alone."""
+    global _BLAS
+    if work < BLAS_SWITCH_WORK:
+        yield
+        return
+    if _BLAS is None:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS = ThreadpoolController().select(user_api="blas").lib_controllers
+    before = [lib.num_threads for lib in _BLAS]
+    for lib, n in zip(_BLAS, before, strict=True):
+        if n != 1:
+            lib.set_num_threads(1)
+    try:
+        yield
+    finally:
+        for lib, n in zip(_BLAS, before, strict=True):
+            if n != 1:
+                lib.set_num_threads(n)
+
 
 _INV_COUNT = 1.0 / np.arange(1, N_LEGS + 1)
 # running sums along a short last axis as one matrix product (x @ _PREFIX[n])[:, j] =
@@ -211,11 +248,12 @@ def run(
     rec: dict[str, list] = {k: [] for k in names} if record_every else {}
     energy = 0.0
     out = None
-    for k in range(1, volts.shape[0]):  # the time loop; motors are batched inside step
-        state, out = step(tables, state, volts[k - 1], volts[k], cond, rate)
-        energy = energy + out.electrical_power * dt
-        if record_every and k % record_every == 0:
-            for name in names:
-                rec[name].append(getattr(out, name))
+    with one_blas_thread((volts.shape[0] - 1) * volts.shape[1]):
+        for k in range(1, volts.shape[0]):  # the time loop; motors are batched in step
+            state, out = step(tables, state, volts[k - 1], volts[k], cond, rate)
+            energy = energy + out.electrical_power * dt
+            if record_every and k % record_every == 0:
+                for name in names:
+                    rec[name].append(getattr(out, name))
     records = {k: np.stack(v) for k, v in rec.items() if v}
     return RunResult(state, out, energy + np.zeros(state.rod_x.shape), records)
