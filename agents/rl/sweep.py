@@ -95,7 +95,7 @@ COLUMNS = {
     "config": "base training config of the trial",
     "seed": "training seed",
     "overrides": "the trial's config overrides (key=value; fixed 'set' ones included)",
-    "timesteps": "timesteps trained",
+    "timesteps": "timesteps trained (unfinished: of its latest checkpoint)",
     "wall_s": "training wall time, all segments [s]",
     "evaluations": "periodic evaluations done",
     "final_eval_speed_mm_s": "mean rod speed of the last periodic evaluation [mm/s]",
@@ -220,9 +220,14 @@ def _read_yaml(path: Path, what: str) -> dict:
     return data
 
 
-def build_config(config_path: str, overrides: dict, where: str = "") -> TrainConfig:
-    """The validated training config of a trial: the base file with the overrides."""
-    data = _read_yaml(Path(config_path), "config file")
+def build_config(config_path: str, overrides: dict, where: str = "",
+                 data: dict | None = None) -> TrainConfig:
+    """The validated training config of a trial: the base file (or its already read
+    ``data``) with the overrides."""
+    import copy
+
+    data = copy.deepcopy(data) if data is not None else _read_yaml(Path(config_path),
+                                                                    "config file")
     for k, v in overrides.items():
         _set_nested(data, k, v)
     try:
@@ -739,7 +744,9 @@ def run_trial(trial: dict, sweep_dir, report=None, node_id: str | None = None,
     if resume:
         cfg = read_run_config(run)
     else:
-        cfg = build_config(trial["config"], trial["overrides"], f"trial {name}")
+        # the config as the driver read it: the file need not exist on this node
+        cfg = build_config(trial["config"], trial["overrides"], f"trial {name}",
+                           data=trial.get("config_data"))
     _trim_evals(run, latest_checkpoint(run)[2] if resume else 0)
     extra = {"trial": name, "node_id": node_id or ""}
     rep = _eval_callback_class()(run, report, extra)
@@ -847,6 +854,7 @@ def _trainable(config, static=None):
     else:
         params = dict(config["params"])
         trial = {"name": f"search_{ctx.get_trial_id()}", "config": static["base"],
+                 "config_data": static.get("base_data"),
                  "overrides": {**static["fixed"], **params}, "params": params}
     node = ray.get_runtime_context().get_node_id()
     run_trial(trial, static["sweep_dir"], report=_reporter(), node_id=node)
@@ -990,7 +998,10 @@ def run_sweep(sw: Sweep, resume: bool = False, address: str | None = None,
     (sw.out / SWEEP_FILE).write_text(yaml.safe_dump(resolved_sweep(sw), sort_keys=False))
     if p["done"]:
         log(f"not rerun (finished): {', '.join(p['done'])}")
-    static = {"sweep_dir": str(sw.out.resolve()), "base": sw.base, "fixed": sw.fixed}
+    static = {"sweep_dir": str(sw.out.resolve()), "base": sw.base, "fixed": sw.fixed,
+              "base_data": _read_yaml(Path(sw.base), "config file") if sw.base else None}
+    for t in p["todo"]:
+        t["config_data"] = _read_yaml(Path(t["config"]), "config file")
     interrupted = False
     errors: dict[str, str] = {}
     if p["todo"] or p["samples"]:
@@ -1072,13 +1083,24 @@ def _trial_row(sweep_dir: Path, t: dict) -> dict:
     p = run / RESULT_FILE
     if p.is_file() and trial_done(run):
         return json.loads(p.read_text())
+    from agents.rl.train import latest_checkpoint
+
     s = _summary(run) or {}
     evals = _read_evals(run)
     last = evals[-1] if evals else {}
+    seed = t["overrides"].get("seed")
+    steps = int(s.get("num_timesteps", 0))
+    try:
+        if seed is None and (run / "config.yaml").is_file():
+            seed = yaml.safe_load((run / "config.yaml").read_text()).get("seed")
+        ck = latest_checkpoint(run) if run.is_dir() else None
+        steps = max(steps, ck[2] if ck else 0)
+    except Exception:  # an unreadable run: the row says what is known
+        pass
     return {"trial": t["name"], "status": "unfinished", "config": Path(t["config"]).stem,
-            "seed": t["overrides"].get("seed"),
+            "seed": seed,
             "overrides": "; ".join(f"{k}={_fmt(v)}" for k, v in t["overrides"].items()),
-            "params": t.get("params", {}), "timesteps": int(s.get("num_timesteps", 0)),
+            "params": t.get("params", {}), "timesteps": steps,
             "wall_s": s.get("wall_s"), "evaluations": len(evals),
             "final_eval_speed_mm_s": last.get("eval_speed_mm_s", float("nan")),
             "best_eval_speed_mm_s": _nanmax(r["eval_speed_mm_s"] for r in evals),
@@ -1198,15 +1220,19 @@ def write_csv(path: Path, rows: list[dict]) -> None:
 
 
 def plot(path: Path, rows: list[dict], metric: str, sweep_dir: Path) -> Path:
-    """sweep.png: the metric per trial (bars; hatched: unfinished) and each trial's
-    evaluation speed against timesteps."""
+    """sweep.png: the metric per trial (bars; hatched: unfinished), each trial's
+    evaluation speed against timesteps and, when evaluated, its speed against the load
+    with the best engineered drive's (dashed)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     key = _row_metric(metric)
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))
+    loads = sorted({float(k[6:-5]) for r in rows for k in r
+                    if k.startswith("speed_") and k.endswith("_mm_s") and k[6:-5] != "std"})
+    fig, axes = plt.subplots(1, 3 if loads else 2, figsize=(17 if loads else 12, 4.5))
+    a1, a2 = axes[0], axes[1]
     names = [r["trial"] for r in rows]
     vals = [r.get(key) if r.get(key) is not None else float("nan") for r in rows]
     bars = a1.bar(range(len(rows)), np.nan_to_num(np.asarray(vals, float)), color="C0")
@@ -1227,6 +1253,23 @@ def plot(path: Path, rows: list[dict], metric: str, sweep_dir: Path) -> Path:
     a2.set_title("periodic evaluations")
     if len(rows) <= 12:
         a2.legend(fontsize=7)
+    if loads:
+        a3 = axes[2]
+        for r in rows:
+            ys = [r.get(f"speed_{x:g}_mm_s") for x in loads]
+            if any(y is not None for y in ys):
+                a3.plot(loads, [np.nan if y is None else y for y in ys], marker="o", ms=3,
+                        label=r["trial"])
+        base = next((r for r in rows if r.get(f"baseline_{loads[0]:g}_mm_s") is not None),
+                    None)
+        if base is not None:
+            a3.plot(loads, [base.get(f"baseline_{x:g}_mm_s", np.nan) for x in loads], "k--",
+                    label="best engineered drive")
+        a3.set_xlabel("load L0 [N]")
+        a3.set_ylabel("speed [mm/s]")
+        a3.set_title("evaluation at fixed loads")
+        if len(rows) <= 12:
+            a3.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -1304,4 +1347,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run the importable module's main, so that Ray pickles the trainable by reference
+    from agents.rl.sweep import main as _main
+
+    sys.exit(_main())

@@ -194,3 +194,13 @@ def test_dry_run_lists_the_trials(tmp_path, tiny_config, capsys):
     assert len(lines) == 4 and lines[0].startswith("000_seed0_learning_rate0.0001: ")
     assert "total_timesteps=1024" in lines[0] and "n_envs=4" in lines[0]
     assert not ray.is_initialized()
+
+
+@pytest.mark.parametrize("name", ["lift_grid.yaml", "lift_search.yaml"])
+def test_example_sweep_files_are_valid(name, tmp_path):
+    root = Path(__file__).resolve().parents[2]
+    sw = load_sweep(root / "configs" / "sweeps" / name, out=tmp_path / "out")
+    assert Path(sw.base) == root / "configs" / "ppo_lift.yaml"
+    assert len(sw.trials) == 6 if sw.grid else sw.search["num_samples"] == 16
+    assert sw.evaluate["loads"] == [0.0, 2.0, 4.0, 6.0]
+    assert not ray.is_initialized()
