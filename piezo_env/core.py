@@ -16,6 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .config import RANDOMIZATION, PiezoLegsConfig, check_options
+from .physics.backends import get_backend
 from .physics.drives import CHANNEL_OF_ELECTRODE
 from .physics.kernel import Conditions, MotorState, motor_tables
 from .physics.rollout import rollout
@@ -93,6 +94,7 @@ class PiezoLegsCore:
     # --- construction and pickling ---
     def _build_model(self):
         c = self.config
+        self._backend = get_backend(c.backend)
         if self.waveform:
             dts = tuple(self.player.step_durations.tolist())
             self.model = motor_tables(c.motor_params, dts, c.friction)
@@ -103,6 +105,7 @@ class PiezoLegsCore:
         d = self.__dict__.copy()
         d.pop("model")
         d.pop("task")
+        d.pop("_backend")
         return d
 
     def __setstate__(self, d):
@@ -217,8 +220,7 @@ class PiezoLegsCore:
             elec = volts[..., CHANNEL_OF_ELECTRODE]
         else:
             elec = volts
-        res = rollout(self.model, self.state, elec, self.cond, backend=self.config.backend,
-                      rate=rate)
+        res = rollout(self.model, self.state, elec, self.cond, backend=self._backend, rate=rate)
         self.state = st = res.state
         self.u = volts[-1] if self.waveform else u1
         out = res.last

@@ -191,7 +191,7 @@ def test_waveform_table_semantics():
                               waveform_samples=7)
         core = PiezoLegsCore(cfg, 2)
         a = np.random.default_rng(3).uniform(-1, 1, (2, 8))
-        got = core.waveform_targets(a)
+        got = core.player.targets(a)
         for i in range(2):
             table = WaveformTable(samples=12.0 * (a[i, 1:] + 1.0), frequency=1.0,
                                   direction=direction)
@@ -305,7 +305,7 @@ def test_other_friction_laws_run(friction):
 def test_observation_layout():
     env = PiezoLegsEnv(observe="full", observe_load=True, load=2.5)
     obs, _ = env.reset(seed=0)
-    names = env.config.observation_names
+    names = env.observation_names
     assert len(names) == obs.shape[0] == env.observation_space.shape[0] == 25
     assert obs[names.index("load_n")] == pytest.approx(2.5)
     assert obs[names.index("clock_cos")] == 1.0

@@ -143,36 +143,26 @@ def resolve_run(run, which: str = "best", name: str = "ppo") -> PolicyRun:
 
 def applied_voltages(config, actions: np.ndarray):
     """The driver's output at every physics step of an episode, rebuilt from the actions
-    exactly as the env plays them. Returns (t (S+1,), volts (S+1, 4), dt (S,))."""
+    by the config's driver (:mod:`piezo_env.physics.driver`), as the env plays them.
+    Returns (t (S+1,), volts (S+1, 4), dt (S,))."""
     c = config
-    a = np.clip(np.asarray(actions, float), -1.0, 1.0)
-    u = np.zeros(4)
-    ts, vs, dts = [0.0], [u.copy()], []
-    t = 0.0
-    if c.action_mode == "waveform":
-        for ak in a:
-            tt, vv, dt = export.waveform_cycle_voltages(c, ak, u)
-            ts += list(t + tt[1:])
-            vs += list(vv[1:])
-            dts += [dt] * (len(tt) - 1)
-            t += tt[-1]
-            u = vv[-1]
-        return np.array(ts), np.array(vs), np.array(dts)
-    if c.action_mode != "channels":
+    if c.action_mode not in ("channels", "waveform"):
         raise EvalError(f"action_mode {c.action_mode!r} is not supported by the evaluation")
-    half = 0.5 * (c.voltage_max - c.voltage_min)
-    max_dv = c.slew_rate * c.control_period
-    n = c.substeps
-    for ak in a:
-        target = c.voltage_min + (ak + 1.0) * half
-        dv = np.clip(target - u, -max_dv, max_dv)
-        for j in range(1, n + 1):
-            vs.append(u + dv * (j / n))
-            ts.append(t + c.dt * j)
-            dts.append(c.dt)
-        u = u + dv
-        t += c.control_period
-    return np.array(ts), np.array(vs), np.array(dts)
+    player = c.player()
+    a = np.clip(np.asarray(actions, float), -1.0, 1.0)
+    u = np.zeros((1, 4))
+    vs, dts = [u[0].copy()], []
+    for ak in a:  # one env step at a time, as the env plays them
+        if c.action_mode == "waveform":
+            volts, level, _ = player.play(ak[None], u)
+            dts += [float(player.step_durations[level[0]])] * player.steps_per_cycle
+        else:
+            volts, _, _ = player.play(ak[None], u)
+            dts += [c.dt] * player.substeps
+        vs += list(volts[1:, 0])
+        u = volts[-1]
+    dts = np.array(dts)
+    return np.concatenate([[0.0], np.cumsum(dts)]), np.array(vs), dts
 
 
 def rollout_policy(pr: PolicyRun, load: float, n_seeds: int, seed: int = 12345) -> dict:
@@ -320,7 +310,7 @@ def evaluate(runs: list[PolicyRun], loads, directions, n_seeds: int, out: Path,
         env_cfgs[d] = ec
         settings.append(bl.SweepSettings(
             loads=tuple(loads), direction=d, load_range=tuple(ec.load_range),
-            limits=bl.DriverLimits.from_task_config(ec), duration=ec.episode_duration,
+            limits=ec.limits, duration=ec.episode_duration,
             waveform_samples=ec.waveform_samples, friction=ec.friction,
             dt=ec.dt if ec.action_mode != "waveform" else bl.DEFAULT_DT, budget=budget))
     params = env_cfgs[directions[0]].motor_params

@@ -9,6 +9,7 @@ the open-loop drives. The loop itself lives in the backend (a Python loop over s
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from types import ModuleType
 
 import numpy as np
 
@@ -27,7 +28,7 @@ def rollout(
     volts: np.ndarray,
     cond: Conditions,
     *,
-    backend: str | None = None,
+    backend: str | ModuleType | None = None,
     rate: np.ndarray | None = None,
     record_every: int = 0,
     fields: tuple[str, ...] = (),
@@ -35,8 +36,10 @@ def rollout(
     """Step M motors through electrode voltages volts (S + 1, M, 8) [V] at the S + 1 step
     boundaries (linear in between). ``rate``: per-motor index into ``tables.dts``
     (multi-rate tables), None for ``tables.dt``. ``record_every`` k > 0 records the
-    outputs named in ``fields`` (all when empty) after every k-th step."""
-    return get_backend(backend).run(tables, state, volts, cond, rate, record_every, fields)
+    outputs named in ``fields`` (all when empty) after every k-th step. ``backend``: a
+    backend's name or module (:func:`~piezo_env.physics.backends.get_backend`)."""
+    mod = backend if isinstance(backend, ModuleType) else get_backend(backend)
+    return mod.run(tables, state, volts, cond, rate, record_every, fields)
 
 
 def voltage_chunks(volt: Callable[[float], np.ndarray], m: int, n_steps: int, dt: float,

@@ -30,7 +30,7 @@ class ObsField(NamedTuple):
     """One block of the observation: ``size`` entries read by ``read(core)`` -> (N, size)."""
 
     name: str
-    """Name (entries of a block of size > 1 are numbered name_1 ... name_size)."""
+    """Name of the entry, or of the block (see ``names``)."""
     unit: str
     """Unit of the observed value ('-' for dimensionless)."""
     low: float
@@ -40,6 +40,13 @@ class ObsField(NamedTuple):
     read: Callable[[Any], np.ndarray]
     """core -> values (N, size) or (N,) in ``unit``."""
     size: int = 1
+    names: tuple[str, ...] | None = None
+    """Names of a block's entries (default: name_0 ... name_{size-1})."""
+
+    def entry_names(self) -> tuple[str, ...]:
+        if self.size == 1:
+            return (self.name,)
+        return self.names or tuple(f"{self.name}_{k}" for k in range(self.size))
 
 
 class Task(ABC):
@@ -67,10 +74,7 @@ class Task(ABC):
     @property
     def observation_names(self) -> tuple[str, ...]:
         """Name of every observation entry, in order."""
-        out = []
-        for f in self.fields:
-            out += [f.name] if f.size == 1 else [f"{f.name}_{k}" for k in range(1, f.size + 1)]
-        return tuple(out)
+        return tuple(n for f in self.fields for n in f.entry_names())
 
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(low, high) of one observation, float32."""
@@ -80,8 +84,11 @@ class Task(ABC):
         """Observations of all motors, (N, D) float32, clipped to the bounds."""
         obs = np.empty((core.num_envs, self._lo.size), np.float32)
         j = 0
-        for f in self.fields:
-            obs[:, j:j + f.size] = np.reshape(f.read(core), (core.num_envs, f.size))
+        for f in self.fields:  # a few blocks, each (N, size) at once
+            if f.size == 1:
+                obs[:, j] = f.read(core)
+            else:
+                obs[:, j:j + f.size] = f.read(core)
             j += f.size
         return np.clip(obs, self._lo, self._hi, out=obs)
 

@@ -25,8 +25,45 @@ OBS_FORCE_RANGE = 1e4
 """Observed contact forces saturate at 1e4 N (the largest preload)."""
 
 
-def _clock(core, fn):
-    return fn((2.0 * np.pi * core.config.clock_frequency) * core.t)
+# observation readers: core -> (N,) or (N, size), in the unit of the field
+def _velocity(k):
+    return k.v_meas * 1e3
+
+
+def _displacement(k):
+    return k.x_meas * 1e6
+
+
+def _prev_action(k):
+    return k.prev_action
+
+
+def _clock_sin(k):
+    return np.sin((2.0 * np.pi * k.config.clock_frequency) * k.t)
+
+
+def _clock_cos(k):
+    return np.cos((2.0 * np.pi * k.config.clock_frequency) * k.t)
+
+
+def _tip_axial(k):
+    return k.tip[..., 0] * 1e6
+
+
+def _tip_transverse(k):
+    return k.tip[..., 1] * 1e6
+
+
+def _normal(k):
+    return k.normal
+
+
+def _friction(k):
+    return k.friction
+
+
+def _load(k):
+    return k.cond.load
 
 
 class SpeedTask(Task):
@@ -45,27 +82,27 @@ class SpeedTask(Task):
         c = self.config
         v, x, tip, force = OBS_VELOCITY_RANGE, OBS_POSITION_RANGE, OBS_TIP_RANGE, \
             OBS_FORCE_RANGE
+        legs = tuple(range(1, 5))
         spec = [
-            ObsField("rod_velocity_mm_s", "mm/s", -v, v, lambda k: k.v_meas * 1e3),
-            ObsField("rod_displacement_um", "um", -x, x, lambda k: k.x_meas * 1e6),
-            *[ObsField(f"prev_action_{i}", "-", -1.0, 1.0,
-                       lambda k, i=i: k.prev_action[:, i]) for i in range(c.action_dim)],
-            ObsField("clock_sin", "-", -1.0, 1.0, lambda k: _clock(k, np.sin)),
-            ObsField("clock_cos", "-", -1.0, 1.0, lambda k: _clock(k, np.cos)),
+            ObsField("rod_velocity_mm_s", "mm/s", -v, v, _velocity),
+            ObsField("rod_displacement_um", "um", -x, x, _displacement),
+            ObsField("prev_action", "-", -1.0, 1.0, _prev_action, c.action_dim),
+            ObsField("clock_sin", "-", -1.0, 1.0, _clock_sin),
+            ObsField("clock_cos", "-", -1.0, 1.0, _clock_cos),
         ]
         if c.observe == "full":
             spec += [
-                *[ObsField(f"tip_axial_um_leg{j}", "um", -tip, tip,
-                           lambda k, j=j: k.tip[:, j - 1, 0] * 1e6) for j in range(1, 5)],
-                *[ObsField(f"tip_transverse_um_leg{j}", "um", -tip, tip,
-                           lambda k, j=j: k.tip[:, j - 1, 1] * 1e6) for j in range(1, 5)],
-                *[ObsField(f"normal_force_n_leg{j}", "N", 0.0, force,
-                           lambda k, j=j: k.normal[:, j - 1]) for j in range(1, 5)],
-                *[ObsField(f"friction_force_n_leg{j}", "N", -force, force,
-                           lambda k, j=j: k.friction[:, j - 1]) for j in range(1, 5)],
+                ObsField("tip_axial_um", "um", -tip, tip, _tip_axial, 4,
+                         tuple(f"tip_axial_um_leg{j}" for j in legs)),
+                ObsField("tip_transverse_um", "um", -tip, tip, _tip_transverse, 4,
+                         tuple(f"tip_transverse_um_leg{j}" for j in legs)),
+                ObsField("normal_force_n", "N", 0.0, force, _normal, 4,
+                         tuple(f"normal_force_n_leg{j}" for j in legs)),
+                ObsField("friction_force_n", "N", -force, force, _friction, 4,
+                         tuple(f"friction_force_n_leg{j}" for j in legs)),
             ]
         if c.observe_load:
-            spec.append(ObsField("load_n", "N", 0.0, LOAD_MAX, lambda k: k.cond.load))
+            spec.append(ObsField("load_n", "N", 0.0, LOAD_MAX, _load))
         return tuple(spec)
 
     def reset_load(self, rng: np.random.Generator) -> float:

@@ -116,7 +116,7 @@ def _scripted_run(env, policy_factory, tmp_path):
                      "normalize": {"obs": False, "reward": False}})
     pr = PolicyRun("scripted", tmp_path, cfg, tmp_path / "none.zip", None)
     from agents.rl.train import env_kwargs_of
-    from piezo_env.task import PiezoLegsConfig
+    from piezo_env.config import PiezoLegsConfig
 
     pr.model = policy_factory(PiezoLegsConfig.from_kwargs(**env_kwargs_of(cfg)))
     return pr

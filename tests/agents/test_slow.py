@@ -9,7 +9,7 @@ import time
 import pytest
 
 from agents.openloop import baselines as bl
-from piezo_env.calibrate import calibrated_params
+from piezo_env.physics.params import calibrated_params
 
 
 @pytest.mark.slow

@@ -13,7 +13,6 @@ import math
 import numpy as np
 import pytest
 
-from piezo_env.calibrate import calibrated_params
 from piezo_env.physics.drives import (
     CHANNEL_OF_ELECTRODE,
     CHANNELS,
@@ -26,7 +25,7 @@ from piezo_env.physics.drives import (
     electrodes_to_channels,
 )
 from piezo_env.physics.friction import LAWS, FrictionCoeffs, make_law
-from piezo_env.physics.params import GRAVITY, TABLE1
+from piezo_env.physics.params import GRAVITY, TABLE1, calibrated_params
 from piezo_env.physics.simulate import simulate
 
 CAL = calibrated_params()
@@ -71,9 +70,9 @@ def test_slip_law_linear_band_and_saturation():
 def test_slip_law_uses_direction_slopes():
     """Motor conditions take the lifting slope for 'lift' and the lowering slope for
     'lower' (per motor), and mu_max from the parameters."""
-    from piezo_env.physics.motor import motor_model
+    from piezo_env.physics.kernel import motor_tables
 
-    m = motor_model(CAL, 12.5e-6)
+    m = motor_tables(CAL, 12.5e-6)
     cond = m.conditions(3, [0.0, 1.0, 2.0], ["lift", "lower", "lift"])
     np.testing.assert_allclose(cond.friction.slope[:, 0], [CAL.friction_slope_lift,
                                                            CAL.friction_slope_lower,

@@ -15,10 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from piezo_env.calibrate import calibrated_params
 from piezo_env.physics.drives import PAPER_TRAPEZOID, Trapezoid
 from piezo_env.physics.element import LegFEM
-from piezo_env.physics.params import TABLE1, MotorParams
+from piezo_env.physics.params import TABLE1, MotorParams, calibrated_params
 from piezo_env.physics.simulate import DEFAULT_DT, simulate
 from piezo_env.validate import (
     energy_balance,

@@ -11,10 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_env.calibrate import calibrated_params
 from piezo_env.physics.drives import PAPER_TRAPEZOID, Sinusoid
 from piezo_env.physics.element import LegFEM
-from piezo_env.physics.params import TABLE1
+from piezo_env.physics.params import TABLE1, calibrated_params
 from piezo_env.physics.reduction import discretise, reduce_leg
 from piezo_env.physics.simulate import DEFAULT_DT
 
