@@ -8,14 +8,16 @@ thread count or the batch size (bit for bit).
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import piezo_env  # noqa: F401  (registers the ids)
-from piezo_env.physics import Trapezoid, motor_tables, simulate
+from piezo_env.physics import Trapezoid, friction, motor_tables, simulate
 from piezo_env.physics.backends import get_backend
-from piezo_env.physics.kernel import StepOutputs
+from piezo_env.physics.kernel import MotorTables, StepOutputs
 from piezo_env.physics.params import calibrated_params
 from piezo_env.physics.simulate import DEFAULT_DT
 from piezo_env.validate import energy_balance
@@ -106,6 +108,48 @@ def test_single_rate_step_and_recording_subsets():
     _agree(ra, rb)
     r0 = NB.run(tables, sa, volts[:1], cond)
     assert r0.state is sa and r0.last is None and np.all(r0.energy == 0.0)
+
+
+class _TanhLaw:
+    """A smooth law written here, as a new law would be in friction.py: mu = mu_c *
+    tanh(v / v_reg) * scale; numpy form and compiled scalar form, nothing else."""
+
+    name = "tanh_test"
+    n_states = 0
+    piecewise_linear = False
+
+    def __init__(self, params):
+        self.mu_c, self.v_reg = params.coulomb_mu, 1e-3
+
+    def __call__(self, v, z, dt, c):
+        t = np.tanh(v / self.v_reg)
+        return self.mu_c * t * c.scale, self.mu_c / self.v_reg * (1.0 - t * t) * c.scale, z
+
+    def constants(self):
+        return (self.mu_c, self.v_reg)
+
+    @staticmethod
+    def compiled_eval(v, z, dt, p, out):
+        t = math.tanh(v / p[4])
+        out[0] = p[3] * t * p[2]
+        out[1] = p[3] / p[4] * (1.0 - t * t) * p[2]
+        out[2] = z
+
+
+def test_a_new_law_runs_on_the_compiled_kernel(monkeypatch):
+    """A law registered in friction.LAWS runs through the same compiled kernel (its scalar
+    form becomes a C callback): numba = numpy to 1e-10 over 3,000 steps."""
+    monkeypatch.setitem(friction.LAWS, "tanh_test", _TanhLaw)
+    tables = MotorTables(CAL, DEFAULT_DT, "tanh_test")
+    m, n = 3, 3000
+    cond = tables.conditions(m, load=[0.0, 2.0, 4.0], friction_scale=[0.9, 1.0, 1.1])
+    volts = np.ascontiguousarray(np.broadcast_to(
+        Trapezoid().electrodes(np.arange(n + 1) * DEFAULT_DT)[:, None], (n + 1, m, 8)))
+    st = tables.initial_state(m)
+    ra = NB.run(tables, st, volts, cond, record_every=1)
+    rb = NP.run(tables, st, volts, cond, record_every=1)
+    _agree(ra, rb)
+    assert np.ptp(ra.records["rod_x"]) > 0.0
 
 
 def test_bad_inputs_raise():

@@ -22,6 +22,8 @@ machine code from ``__pycache__``.
 
 from __future__ import annotations
 
+import threading
+
 import numba as nb
 import numpy as np
 from llvmlite import ir
@@ -45,6 +47,10 @@ __all__ = ["step", "run", "PARALLEL_MIN_MOTORS"]
 PARALLEL_MIN_MOTORS = 16
 """Batches of at least this many motors run in parallel; smaller ones skip the thread
 pool's start-up cost (the arithmetic is the same either way)."""
+
+_PARALLEL_LOCK = threading.Lock()
+# numba's default ('workqueue') threading layer aborts the process when two Python threads
+# enter parallel code at once: parallel runs from several threads take turns
 
 _FIELDS = StepOutputs._fields
 _FIELD_SIZE = {"rod_x": 1, "rod_v": 1, "tip": 2 * N_LEGS, "tip_velocity": N_LEGS,
@@ -596,12 +602,16 @@ def run(
     per_leg = e((3, m, N_LEGS))  # tip velocity, normal, friction
     power = e((4, m))  # electrical, mechanical, friction, damping
     energy = e(m)
-    kern = _run_parallel if m >= PARALLEL_MIN_MOTORS else _run_serial
-    kern(pr.W, pr.E, pr.tf, pr.ti, volts, rates, cond.load, cond.preload, cond.mass, f.slope,
-         f.mu_max, f.scale, cond.actuation, state.legs, state.rod_x, state.rod_v,
-         state.friction_z, state.slip, state.charge, state.forces, state.damping_power,
-         legs, x, v, fz, slip, charge, forces, pdamp, tip, current, per_leg, power, energy,
-         rec, rec_off, int(record_every))
+    args = (pr.W, pr.E, pr.tf, pr.ti, volts, rates, cond.load, cond.preload, cond.mass,
+            f.slope, f.mu_max, f.scale, cond.actuation, state.legs, state.rod_x, state.rod_v,
+            state.friction_z, state.slip, state.charge, state.forces, state.damping_power,
+            legs, x, v, fz, slip, charge, forces, pdamp, tip, current, per_leg, power, energy,
+            rec, rec_off, int(record_every))
+    if m < PARALLEL_MIN_MOTORS:
+        _run_serial(*args)
+    else:
+        with _PARALLEL_LOCK:
+            _run_parallel(*args)
     new_state = MotorState(legs, x, v, fz, slip, charge, forces, pdamp)
     last = StepOutputs(x, v, tip, per_leg[0], per_leg[1], per_leg[2], slip, charge, current,
                        power[0], power[1], power[2], power[3])

@@ -1,0 +1,160 @@
+"""Physics backends side by side: numpy (reference) and numba (compiled), same run.
+
+Run: python benchmarks/bench_backends.py [--json PATH] [--seconds S]. Prints three tables;
+no assertions. Set OPENBLAS_NUM_THREADS=1 for the numpy rows (its small matrix products
+lose to threaded BLAS on a shared machine); numba uses its default thread count.
+
+* simulate-style runs: the paper trapezoid through ``backend.run`` in chunks of
+  ``CHUNK_STEPS`` steps (as :func:`~piezo_env.physics.simulate.simulate`), 1 and 1024
+  motors: simulated seconds per wall second (and x motors);
+* the single env ``gym.make('PiezoLegs-v0', backend=...)``: env steps per second;
+* start-up of a fresh process: import, ``gym.make``, reset and the first step (one motor,
+  the serial kernel), then the first 1024-motor run (the parallel kernel), with an empty
+  numba cache (cold: everything compiles) and again with the cache just written. The
+  cache goes to a temporary ``NUMBA_CACHE_DIR``, so the package's own is left alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from piezo_env.physics import DEFAULT_DT, Trapezoid, motor_tables
+from piezo_env.physics.backends import get_backend
+from piezo_env.physics.params import calibrated_params
+from piezo_env.physics.rollout import CHUNK_STEPS
+
+
+def bench_run(backend: str, n_motors: int, sim_time: float, friction: str = "slip",
+              dt: float = DEFAULT_DT) -> dict:
+    be = get_backend(backend)
+    model = motor_tables(calibrated_params(), dt, friction)
+    cond = model.conditions(n_motors, load=np.linspace(0, 6, n_motors))
+    state = model.initial_state(n_motors)
+    n = int(round(sim_time / dt))
+    volts = Trapezoid().electrodes(np.arange(n + 1) * dt)
+    chunks = [np.ascontiguousarray(np.broadcast_to(volts[k:k + CHUNK_STEPS + 1, None],
+                                                   (min(CHUNK_STEPS, n - k) + 1, n_motors, 8)))
+              for k in range(0, n, CHUNK_STEPS)]
+    be.run(model, state, chunks[0][:3], cond)  # compiled (or loaded) before timing
+    t0 = time.perf_counter()
+    for v in chunks:
+        state = be.run(model, state, v, cond).state
+    wall = time.perf_counter() - t0
+    return {"backend": backend, "n_motors": n_motors, "friction": friction, "steps": n,
+            "wall_s": wall, "sim_s_per_wall_s": sim_time / wall,
+            "motor_sim_s_per_wall_s": n_motors * sim_time / wall,
+            "us_per_step": wall / n * 1e6}
+
+
+def bench_env(backend: str, seconds: float) -> dict:
+    import gymnasium as gym
+
+    import piezo_env  # noqa: F401
+
+    env = gym.make("PiezoLegs-v0", backend=backend)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    acts = [env.action_space.sample() for _ in range(1024)]
+    for a in acts[:50]:
+        env.step(a)
+    n, t0 = 0, time.perf_counter()
+    while True:
+        for _ in range(256):
+            _, _, te, tr, _ = env.step(acts[n & 1023])
+            n += 1
+            if te or tr:
+                env.reset()
+        wall = time.perf_counter() - t0
+        if wall >= seconds:
+            break
+    env.close()
+    return {"backend": backend, "steps_per_s": n / wall, "us_per_step": wall / n * 1e6}
+
+
+_STARTUP = r"""
+import time
+t0 = time.perf_counter()
+import gymnasium as gym, numpy as np
+import piezo_env
+env = gym.make("PiezoLegs-v0", backend=BACKEND)
+env.reset(seed=0)
+env.step(env.action_space.sample())
+t1 = time.perf_counter()
+from piezo_env.physics import motor_tables, DEFAULT_DT
+from piezo_env.physics.backends import get_backend
+from piezo_env.physics.params import calibrated_params
+m = motor_tables(calibrated_params(), DEFAULT_DT)
+get_backend(BACKEND).run(m, m.initial_state(1024), np.zeros((3, 1024, 8)),
+                         m.conditions(1024))
+t2 = time.perf_counter()
+print(t1 - t0, t2 - t1)
+"""
+
+
+def bench_startup(backend: str, cache_dir: str) -> dict:
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-c", _STARTUP.replace("BACKEND", repr(backend))],
+                         env=env, capture_output=True, text=True, check=True)
+    total = time.perf_counter() - t0
+    first, batch = (float(x) for x in out.stdout.split())
+    return {"first_step_s": first, "first_1024_run_s": batch, "process_s": total}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", help="write the results here")
+    ap.add_argument("--seconds", type=float, default=3.0, help="per env row")
+    args = ap.parse_args(argv)
+    res: dict = {"machine": platform.processor() or platform.machine(),
+                 "cpus": os.cpu_count()}
+
+    rows = []
+    for friction in ("slip", "lugre"):
+        for m, sim in ((1, 0.05), (1024, 0.002)):
+            for b in ("numpy", "numba"):
+                rows.append(bench_run(b, m, sim if b == "numpy" else 10 * sim, friction))
+    res["run"] = rows
+    print(f"{'backend':>8} {'friction':>8} {'motors':>7} {'us/step':>10} {'sim s/wall s':>13} "
+          f"{'x motors':>10}")
+    for r in rows:
+        print(f"{r['backend']:>8} {r['friction']:>8} {r['n_motors']:>7} "
+              f"{r['us_per_step']:>10.2f} {r['sim_s_per_wall_s']:>13.4f} "
+              f"{r['motor_sim_s_per_wall_s']:>10.3f}")
+    for i in range(0, len(rows), 2):
+        a, b = rows[i], rows[i + 1]
+        print(f"numba / numpy, {a['friction']}, {a['n_motors']} motors: "
+              f"{b['sim_s_per_wall_s'] / a['sim_s_per_wall_s']:.1f}x")
+
+    envs = [bench_env(b, args.seconds) for b in ("numpy", "numba")]
+    res["env"] = envs
+    print(f"\n{'backend':>8} {'env steps/s':>12} {'us/step':>9}")
+    for r in envs:
+        print(f"{r['backend']:>8} {r['steps_per_s']:>12.0f} {r['us_per_step']:>9.1f}")
+
+    with tempfile.TemporaryDirectory() as d:
+        cold = bench_startup("numba", d)
+        warm = bench_startup("numba", d)
+    ref = bench_startup("numpy", tempfile.gettempdir())
+    res["startup"] = {"numba_cold": cold, "numba_cached": warm, "numpy": ref}
+    print(f"\n{'start-up':>14} {'to 1st step s':>14} {'1st 1024 run s':>15} {'process s':>10}")
+    for k, r in res["startup"].items():
+        print(f"{k:>14} {r['first_step_s']:>14.2f} {r['first_1024_run_s']:>15.2f} "
+              f"{r['process_s']:>10.2f}")
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()
