@@ -247,7 +247,7 @@ def _fmt(v) -> str:
 def trial_name(index: int, params: dict) -> str:
     parts = [f"{index:03d}"]
     for k, v in params.items():
-        parts.append(f"{k.rsplit('.', 1)[-1]}{_fmt(v)}")
+        parts.append(_fmt(v) if k == "config" else f"{k.rsplit('.', 1)[-1]}{_fmt(v)}")
     return re.sub(r"[^A-Za-z0-9_.+=-]", "", "_".join(parts))[:120]
 
 
