@@ -178,3 +178,160 @@ class WaveformTable(PeriodicDrive):
 
 PAPER_TRAPEZOID = Trapezoid()
 """24 V, 925 Hz, 90 deg between the stacks, pairs in antiphase, quarter ramps (paper)."""
+
+
+# --- Waveform tables for microstep playback (PMD401-style) --------------------------------
+#
+# A driver of the PMD401 class plays a waveform table once per full step (one drive cycle of
+# the legs) and subdivides the step into microsteps (piezo_env.physics.microstep). The two
+# tables below are our reconstructions of its "Rhomb" and "Delta" waveforms: the real table
+# contents are proprietary, so each is built from the leg kinematics (transverse tip
+# displacement proportional to V_upper - V_lower, axial to V_upper + V_lower; docs/model.md)
+# and the published description of what it is for. docs/drive_modes.md gives the
+# derivation and the assumptions.
+
+
+def _lags(drive: PeriodicDrive, stack_sign: float) -> np.ndarray:
+    """Phase lag of each channel [cycles], (4,): the lower stack ``stack_sign`` x the stack
+    shift behind the upper, pair B the pair shift behind pair A."""
+    s = stack_sign * drive.phase_shift_deg / 360.0
+    p = drive.pair_shift_deg / 360.0
+    return np.array([0.0, s, p, p + s])
+
+
+@dataclass(frozen=True)
+class Rhomb(PeriodicDrive):
+    """The "Rhomb" table: the paper's trapezoid (rise, high, fall, low, a quarter cycle
+    each, from ``offset`` to ``offset + amplitude``), the lower stack of a leg 90 deg behind
+    the upper, pair B in antiphase. The voltage pair (upper, lower) of a leg goes round the
+    square [0, A]^2, so the tip (axial ~ V_u + V_l, transverse ~ V_u - V_l) goes round a
+    rhombus: the largest tip path the voltage range allows, hence the top-speed table.
+
+    ``channels(t)`` equals :data:`PAPER_TRAPEZOID`'s for the same phases and amplitude;
+    :meth:`channels_at_phase` evaluates it at a table phase, as the microstep player does.
+    """
+
+    amplitude: float = 24.0
+    """Peak-to-low voltage [V], [0, 1000]: the driver's voltage range (:meth:`from_limits`)."""
+    offset: float = 0.0
+    """Low level [V], [-1000, 1000]: the driver's lowest voltage."""
+
+    def __post_init__(self):
+        super().__post_init__()
+        _check("amplitude", self.amplitude, 0.0, 1e3)
+        _check("offset", self.offset, -1e3, 1e3)
+
+    @classmethod
+    def from_limits(cls, limits, **kwargs) -> Rhomb:
+        """The table spanning a driver's range: offset = voltage_min, amplitude =
+        voltage_max - voltage_min (``limits``: a DriverLimits)."""
+        return cls(amplitude=limits.voltage_max - limits.voltage_min,
+                   offset=limits.voltage_min, **kwargs)
+
+    def voltage(self, phase):
+        """Trapezoid with quarter ramps [V] at cycle phase in [0, 1)."""
+        phase = np.asarray(phase, float)
+        rise = np.clip(phase / 0.25, 0.0, 1.0)
+        fall = np.clip((phase - 0.5) / 0.25, 0.0, 1.0)
+        return self.offset + self.amplitude * (rise - fall)
+
+    def channels_at_phase(self, phase) -> np.ndarray:
+        """Channel voltages [V] (..., 4) at table phase ``phase`` (the phase of A upper, in
+        cycles; any real, taken mod 1)."""
+        sign = -1.0 if self.direction == "lower" else 1.0
+        ph = np.mod(np.asarray(phase, float)[..., None] - _lags(self, sign), 1.0)
+        return self.voltage(ph)
+
+    def channels(self, t) -> np.ndarray:
+        return self.channels_at_phase(self.frequency * np.asarray(t, float))
+
+    def table(self, k: int) -> np.ndarray:
+        """The table sampled at phases j/k, j = 0..k-1: (k, 4) [V]."""
+        return self.channels_at_phase(np.arange(int(k)) / int(k))
+
+
+@dataclass(frozen=True)
+class Delta(PeriodicDrive):
+    """The "Delta" table: the tip of each leg goes round a triangle whose top side is
+    walked at constant height and constant transverse speed (our reconstruction).
+
+    In the voltage plane (V_u, V_l) of a leg, relative to ``offset`` and with A =
+    ``amplitude``, the path is the lower-left half of the square [0, A]^2:
+
+    * contact, a fraction ``contact_fraction`` c of the cycle: along the anti-diagonal
+      from (A, 0) to (0, A): V_u + V_l = A (constant tip height) and V_u - V_l falls
+      linearly from +A to -A (constant transverse tip velocity, the same way as the Rhomb's
+      contact half walks);
+    * return, (1 - c) / 2 of the cycle each: down the edge V_u = 0 to (0, 0), then along
+      V_l = 0 back up to (A, 0).
+
+    Starting the cycle at (0, 0), the upper stack rises over (1 - c) / 2, falls over c and
+    rests at 0; the lower stack plays the mirror image in time, V_l(phase) = V_u(-phase).
+    The stacks therefore carry different shapes: ``voltage`` is the upper stack's shape,
+    :meth:`lower_voltage` the lower's, and ``phase_shift_deg`` (0 by default) is an extra
+    lag of the lower stack. Pair B lags pair A by ``pair_shift_deg`` (180: with c >= 1/2
+    one pair is always on its contact side). ``direction='lower'`` plays the cycle backwards
+    in time (the tip goes round the triangle the other way), as a negative microstep rate
+    does.
+    """
+
+    phase_shift_deg: float = 0.0
+    """Extra lag of the lower stack's (mirrored) shape behind the upper [deg], [-360, 360];
+    0 gives the triangle above."""
+    amplitude: float = 24.0
+    """Peak-to-low voltage [V], [0, 1000]: the driver's voltage range (:meth:`from_limits`)."""
+    offset: float = 0.0
+    """Low level [V], [-1000, 1000]: the driver's lowest voltage."""
+    contact_fraction: float = 0.5
+    """Fraction c of the cycle on the contact side of the triangle, [0.5, 0.9]."""
+
+    def __post_init__(self):
+        super().__post_init__()
+        _check("amplitude", self.amplitude, 0.0, 1e3)
+        _check("offset", self.offset, -1e3, 1e3)
+        _check("contact_fraction", self.contact_fraction, 0.5, 0.9)
+
+    @classmethod
+    def from_limits(cls, limits, **kwargs) -> Delta:
+        """The table spanning a driver's range: offset = voltage_min, amplitude =
+        voltage_max - voltage_min (``limits``: a DriverLimits)."""
+        return cls(amplitude=limits.voltage_max - limits.voltage_min,
+                   offset=limits.voltage_min, **kwargs)
+
+    @property
+    def contact_window(self) -> tuple[float, float]:
+        """Phases (start, end) of the contact side for the upper stack's own phase."""
+        r = 0.5 * (1.0 - self.contact_fraction)
+        return r, r + self.contact_fraction
+
+    def voltage(self, phase):
+        """Upper stack [V] at its cycle phase in [0, 1) (any real, taken mod 1): rise over
+        (1 - c) / 2, fall over c, rest at the low level."""
+        ph = np.mod(np.asarray(phase, float), 1.0)
+        c = self.contact_fraction
+        r = 0.5 * (1.0 - c)
+        unit = np.minimum(ph / r, np.maximum(0.0, 1.0 - (ph - r) / c))
+        return self.offset + self.amplitude * np.clip(unit, 0.0, 1.0)
+
+    def lower_voltage(self, phase):
+        """Lower stack [V] at its cycle phase: the upper's shape mirrored in time."""
+        return self.voltage(-np.asarray(phase, float))
+
+    def channels_at_phase(self, phase) -> np.ndarray:
+        """Channel voltages [V] (..., 4) at table phase ``phase`` (cycles, any real):
+        upper channels play :meth:`voltage`, lower channels :meth:`lower_voltage`, with the
+        lags; ``direction='lower'`` evaluates the cycle at -phase."""
+        phase = np.asarray(phase, float)
+        if self.direction == "lower":
+            phase = -phase
+        ph = np.mod(phase[..., None] - _lags(self, 1.0), 1.0)
+        out = self.voltage(ph)
+        out[..., 1::2] = self.lower_voltage(ph[..., 1::2])
+        return out
+
+    def channels(self, t) -> np.ndarray:
+        return self.channels_at_phase(self.frequency * np.asarray(t, float))
+
+    def table(self, k: int) -> np.ndarray:
+        """The table sampled at phases j/k, j = 0..k-1: (k, 4) [V]."""
+        return self.channels_at_phase(np.arange(int(k)) / int(k))

@@ -1,0 +1,184 @@
+"""Microstep playback of a waveform table, and park: how a PMD401-class driver moves the legs.
+
+A closed-loop PiezoLEGS driver of the PMD401 class does not pick a cycle frequency and play
+whole cycles (:class:`~piezo_env.physics.driver.CyclePlayer`): it keeps a position in a
+waveform table, counted in microsteps, 8192 of them per full step (one full step = one drive
+cycle of the legs), and moves that position at a commanded microstep rate. The rate is
+signed: a negative rate plays the table backwards and the motor walks the other way. The
+electrode voltages are the table's channels at the current phase, (position mod 8192) /
+8192, through the same output stage as every other drive (voltage range, slew limit
+current_limit / channel capacitance). The tables are :class:`~piezo_env.physics.drives.Rhomb`
+(top speed) and :class:`~piezo_env.physics.drives.Delta` (smooth, linear motion); any
+:class:`~piezo_env.physics.drives.PeriodicDrive` can be played.
+
+"Park" takes every electrode to 0 V under the slew limit: the legs, preloaded against the
+rod, then hold it by friction with no power.
+
+Everything is vectorised over a leading motor axis (N,); the only Python loop is over the
+physics substeps of a control period, which the slew limit makes sequential.
+docs/drive_modes.md describes the modes and how a closed-loop controller uses them.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+
+from .driver import DriverLimits
+from .drives import PeriodicDrive
+
+__all__ = ["MICROSTEPS_PER_STEP", "MicrostepPlayer", "table_channels"]
+
+MICROSTEPS_PER_STEP = 8192
+"""Microsteps per full step (one table cycle) of a PMD401-class driver."""
+
+
+def table_channels(drive: PeriodicDrive, phase) -> np.ndarray:
+    """Channel voltages [V] (..., 4) of ``drive`` at table phase ``phase`` [cycles] (the
+    phase of channel A upper; the other channels with the drive's lags). Drives with a
+    ``channels_at_phase`` method (Rhomb, Delta) are evaluated at the phase directly; any
+    other periodic drive at t = phase / frequency."""
+    at = getattr(drive, "channels_at_phase", None)
+    if at is not None:
+        return at(phase)
+    return drive.channels(np.asarray(phase, float) / drive.frequency)
+
+
+def _positive(name: str, value, hi: float) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} = {value!r} is invalid: it must be a real number in "
+                        f"(0, {hi:g}]")
+    v = float(value)
+    if not (math.isfinite(v) and 0.0 < v <= hi):
+        raise ValueError(f"{name} = {value!r} is outside the allowed range (0, {hi:g}]")
+    return v
+
+
+def _count(name: str, value, lo: int, hi: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} = {value!r} is invalid: it must be an integer in "
+                        f"[{lo}, {hi}]")
+    if not lo <= int(value) <= hi:
+        raise ValueError(f"{name} = {value!r} is outside the allowed range [{lo}, {hi}]")
+    return int(value)
+
+
+def _per_motor(name: str, value, n: int | None = None) -> np.ndarray:
+    a = np.asarray(value, float)
+    if a.ndim != 1 or (n is not None and a.shape[0] != n):
+        want = "(N,)" if n is None else f"({n},)"
+        raise ValueError(f"{name} must be an array of shape {want} (one per motor), got "
+                         f"shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite")
+    return a
+
+
+@dataclass(frozen=True)
+class MicrostepPlayer:
+    """Plays a waveform table at a commanded microstep rate, slew-limited per substep.
+
+    Per control period T of n physics substeps, motor i's table position advances by
+    r_i T / n microsteps each substep; at each substep boundary the channel targets are the
+    table at phase (p mod M) / M (M = ``microsteps_per_step``), clipped to the voltage
+    range, and each output moves towards its target by at most ``slew_rate`` T / n.
+    """
+
+    limits: DriverLimits
+    slew_rate: float
+    """Largest |dV/dt| of an output [V/s] (``limits.slew_rate(params)``)."""
+    drive: PeriodicDrive
+    """The waveform table (Rhomb, Delta, or any periodic drive; its frequency is unused)."""
+    microsteps_per_step: int = MICROSTEPS_PER_STEP
+    """Microsteps per full step (one table cycle), [1, 2**24]."""
+
+    def __post_init__(self):
+        if not isinstance(self.limits, DriverLimits):
+            raise TypeError(f"limits must be a DriverLimits, got {type(self.limits).__name__}")
+        object.__setattr__(self, "slew_rate", _positive("slew_rate", self.slew_rate, 1e12))
+        if not isinstance(self.drive, PeriodicDrive):
+            raise TypeError(f"drive must be a PeriodicDrive (e.g. Rhomb or Delta), got "
+                            f"{type(self.drive).__name__}")
+        object.__setattr__(self, "microsteps_per_step",
+                           _count("microsteps_per_step", self.microsteps_per_step, 1, 2**24))
+
+    @property
+    def max_rate(self) -> float:
+        """Largest |microstep rate| [microsteps/s]: max_frequency x microsteps_per_step."""
+        return self.limits.max_frequency * self.microsteps_per_step
+
+    def clip_rate(self, rate) -> tuple[np.ndarray, np.ndarray]:
+        """Rates (N,) [microsteps/s] -> (rates clipped to +-max_rate, |rate cut off|)."""
+        r = _per_motor("rate", rate)
+        rc = np.clip(r, -self.max_rate, self.max_rate)
+        return rc, np.abs(r - rc)
+
+    def phase(self, position) -> np.ndarray:
+        """Table phase in [0, 1) of table positions [microsteps]."""
+        m = self.microsteps_per_step
+        return np.mod(np.asarray(position, float), m) / m
+
+    def targets(self, position) -> np.ndarray:
+        """Channel targets [V] (..., 4) at table positions (...) [microsteps], clipped to the
+        driver's voltage range (before the slew limit)."""
+        v = table_channels(self.drive, self.phase(position))
+        return np.clip(v, self.limits.voltage_min, self.limits.voltage_max)
+
+    def play(self, rate, position, u0, period: float, substeps: int):
+        """One control period.
+
+        rate (N,) [microsteps/s, signed], position (N,) [microsteps, unwrapped], outputs
+        u0 (N, 4) [V] -> (volts at the substep boundaries (substeps + 1, N, 4) [V], volts[0]
+        = u0; new position (N,) = position + r T with r the clipped rate; volts cut off by
+        the slew limit, summed over the channels and averaged over the substeps (N,);
+        rate cut off by the cap |r| <= max_rate (N,) [microsteps/s]).
+
+        Map channels to the eight electrodes with
+        :func:`~piezo_env.physics.drives.channels_to_electrodes`.
+        """
+        period = _positive("period", period, 1e3)
+        n = _count("substeps", substeps, 1, 100000)
+        r, cut = self.clip_rate(rate)
+        p = _per_motor("position", position, r.shape[0])
+        u = np.asarray(u0, float)
+        if u.shape != (r.shape[0], 4):
+            raise ValueError(f"u0 must have shape ({r.shape[0]}, 4), got {u.shape}")
+        step = r * (period / n)  # microsteps per substep
+        lim = self.slew_rate * period / n
+        tgt = self.targets(p[None, :] + step[None, :] * np.arange(1, n + 1)[:, None])
+        volts = np.empty((n + 1, *u.shape))
+        volts[0] = u
+        clipped = np.zeros(r.shape[0])
+        for j in range(n):  # the slew limit is sequential; vectorised over motors
+            u = u + np.clip(tgt[j] - u, -lim, lim)
+            clipped += np.abs(tgt[j] - u).sum(axis=1)
+            volts[j + 1] = u
+        return volts, p + r * period, clipped / n, cut
+
+    def park(self, u0, period: float, substeps: int):
+        """Park: every output ramps to 0 V (clipped into the voltage range if 0 V lies
+        outside it) under the slew limit, over one control period.
+
+        u0 (N, 4) [V] -> (volts at the substep boundaries (substeps + 1, N, 4), outputs at
+        the end (N, 4), parked (N,): every output at the park voltage). A motor needs
+        ceil(max |u0| / (slew_rate dt)) substeps of dt to park; call again until parked.
+        """
+        period = _positive("period", period, 1e3)
+        n = _count("substeps", substeps, 1, 100000)
+        u = np.asarray(u0, float)
+        if u.ndim != 2 or u.shape[1] != 4:
+            raise ValueError(f"u0 must have shape (N, 4), got {u.shape}")
+        if not np.all(np.isfinite(u)):
+            raise ValueError("u0 must be finite")
+        zero = min(max(0.0, self.limits.voltage_min), self.limits.voltage_max)
+        lim = self.slew_rate * period / n
+        volts = np.empty((n + 1, *u.shape))
+        volts[0] = u
+        for j in range(n):  # lands exactly on the park voltage
+            d = zero - u
+            u = np.where(np.abs(d) <= lim, zero, u + np.sign(d) * lim)
+            volts[j + 1] = u
+        return volts, u, np.all(u == zero, axis=1)
