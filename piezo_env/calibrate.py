@@ -27,6 +27,8 @@ from .physics.params import (
 )
 from .physics.simulate import DEFAULT_DT, simulate
 
+__all__ = ["DATA_FILE", "FITTED", "LoadSpeedData", "PAPER_DATA", "model_speeds", "fit", "main"]
+
 DATA_FILE = CALIBRATION_FILE
 FITTED = ("actuation_scale", "friction_slope_lift", "friction_slope_lower")
 

@@ -14,6 +14,8 @@ from .config import PiezoLegsConfig, check_options, make_config
 from .core import PiezoLegsCore
 from .inputs import RENDER_FPS, FrameClock
 
+__all__ = ["RESET_NEEDED", "PiezoLegsEnv"]
+
 RESET_NEEDED = "Cannot call {}.step() before calling reset(): reset the environment first"
 
 

@@ -14,6 +14,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+__all__ = ["RENDER_MODES", "RENDER_FPS", "FRONT_END_KWARGS", "check_actions", "check_seed",
+    "seeds_for", "options_for", "check_render", "split_front_end_kwargs", "FrameClock"]
+
 RENDER_MODES = ("human", "rgb_array")
 """Render modes of every front-end: 'human' (a pygame window) and 'rgb_array'."""
 

@@ -27,6 +27,9 @@ from functools import lru_cache
 
 import numpy as np
 
+__all__ = ["TIP_SCALE", "ROD_SCALE", "LEG_X", "PULLEY", "BG", "INK", "OUTLINE", "V0_COLOR",
+    "VMAX_COLOR", "render_frame", "HumanWindow", "require_pygame"]
+
 WIDTH, HEIGHT = 480, 320
 TIP_SCALE = 2.0e7  # px per m of tip displacement (1 um -> 20 px)
 ROD_SCALE = 2.0e6  # px per m of rod travel (1 um -> 2 px)

@@ -33,6 +33,8 @@ from .core import PiezoLegsCore
 from .env import RESET_NEEDED
 from .inputs import RENDER_FPS, FrameClock
 
+__all__ = ["PiezoLegsSB3VecEnv", "make_sb3_vec_env"]
+
 
 class PiezoLegsSB3VecEnv(VecEnv):
     """``num_envs`` PiezoLegs motors as an SB3 VecEnv.

@@ -45,6 +45,10 @@ from agents.evaluation import export
 from agents.openloop import baselines as bl
 from piezo_env.physics import DEFAULT_DT, PeriodicDrive, channels_to_electrodes, simulate
 
+__all__ = ["TARGETS", "TARGET_LOADS", "RAIL_TOL", "SLEW_TOL", "FULL_SHARE", "voltage_features",
+    "contact_features", "describe_drives", "policy_names", "seed_table", "targets",
+    "describe_results", "markdown", "handover_figure", "analyse", "main"]
+
 TARGETS = {
     "lift_ratio_tuned": 1.2,
     "lift_ratio_paper": 2.0,

@@ -36,6 +36,10 @@ import numpy as np
 from piezo_env.physics import CHANNELS, PeriodicDrive, channels_to_electrodes, simulate
 from piezo_env.physics.driver import rate_limit
 
+__all__ = ["CSV_COLUMNS", "Cycle", "waveform_cycle_voltages", "cycle_from_waveform",
+    "find_period", "channel_cycle_candidates", "dominant_harmonic", "cycle_from_channels",
+    "select_cycle", "driver_output", "write_csv", "read_csv", "Replay", "replay"]
+
 CSV_COLUMNS = ("direction", "load_n", "time_s") + tuple(f"{c}_v" for c in CHANNELS)
 
 

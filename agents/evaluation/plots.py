@@ -22,6 +22,9 @@ import numpy as np
 
 from piezo_env.physics import CHANNELS
 
+__all__ = ["PAPER_LINES", "STYLE", "speed_vs_load", "tip_trajectories", "channel_voltages",
+    "read_progress", "training_curve", "all_figures"]
+
 PAPER_LINES = {
     "lift": (5.072, -0.64, "paper eq. 22 (measured): 5.072 - 0.64 L0"),
     "lower": (5.223, 0.49, "paper eq. 23 (measured): 5.223 + 0.49 L0"),

@@ -26,6 +26,8 @@ from piezo_env.physics.driver import DriverLimits
 
 from .specs import drive_voltages
 
+__all__ = ["CHUNK", "BatchResult", "run_batch", "periodic_window", "metrics_rows", "evaluate_specs"]
+
 if TYPE_CHECKING:
     from .baselines import SweepSettings
 

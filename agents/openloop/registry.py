@@ -47,6 +47,9 @@ from .specs import (
 )
 from .tuning import optimise_drives, select_per_load, select_range
 
+__all__ = ["SweepContext", "Baseline", "build_tuned", "build_optimised_range", "build_optimised",
+    "REGISTRY", "BASELINES", "LABELS"]
+
 if TYPE_CHECKING:
     from .baselines import SweepSettings
 

@@ -17,6 +17,10 @@ import numpy as np
 from piezo_env.physics import DEFAULT_DT, MotorParams, Sinusoid, Trapezoid, WaveformTable
 from piezo_env.physics.driver import DriverLimits, sample_drives
 
+__all__ = ["DriveSpec", "PAPER", "SINUSOID", "drive_voltages", "HARMONICS", "trapezoid_spec",
+    "trapezoid_x", "trapezoid_bounds", "fourier_table", "table_spec", "table_bounds",
+    "fit_table_x", "sampled_table"]
+
 # --------------------------------------------------------------------------- drive specs
 
 

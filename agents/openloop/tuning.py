@@ -23,6 +23,8 @@ from .batch import evaluate_specs
 from .optimise import Method, Search, run_searches
 from .specs import DriveSpec, table_bounds, table_spec, trapezoid_bounds, trapezoid_spec
 
+__all__ = ["METHOD", "optimise_drives", "select_per_load", "select_range"]
+
 if TYPE_CHECKING:
     from .baselines import SweepSettings
 

@@ -54,6 +54,12 @@ from agents.openloop.optimise import Method, Search, run_searches
 from piezo_env.physics import DEFAULT_DT, LegFEM, MotorParams, reduce_leg
 from piezo_env.physics.driver import limit_targets
 
+__all__ = ["LOADS", "DIRECTION", "TARGET_RATIO", "SENSITIVITY_MAX_FREQUENCY", "FINE_SAMPLES",
+    "SLEW_FULL", "FIT_SAMPLES", "default_limits", "default_params", "tip_gain",
+    "impulse_response_check", "analytic_bounds", "GeneralDrive", "general_voltages", "evaluate",
+    "from_spec", "resample", "Space", "BoundBudget", "METHOD", "optimise", "describe",
+    "tip_check", "SWEEP_LOADS", "tuned_baselines", "study", "format_table", "main"]
+
 LOADS = (0.0, 2.0, 4.0, 6.0)
 """Lifting loads of the learned-drive speed targets [N]."""
 DIRECTION = "lift"

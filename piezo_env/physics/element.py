@@ -29,6 +29,8 @@ import scipy.linalg
 
 from .params import MotorParams
 
+__all__ = ["ElementMatrices", "element_matrices", "LegFEM"]
+
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(5)
 
 

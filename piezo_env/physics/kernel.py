@@ -38,6 +38,9 @@ from .friction import FrictionCoeffs, make_law
 from .params import GRAVITY, MotorParams
 from .reduction import DiscreteLeg, ReducedLeg, discretise, reduce_leg
 
+__all__ = ["N_LEGS", "N_ELECTRODES", "NEWTON_ITERATIONS", "NEWTON_MARGIN", "Conditions",
+    "MotorState", "StepOutputs", "MotorTables", "motor_tables"]
+
 N_LEGS = 4
 N_ELECTRODES = 8
 NEWTON_ITERATIONS = 8

@@ -15,6 +15,9 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
+__all__ = ["GRAVITY", "MotorParams", "TABLE1", "CALIBRATION_FILE", "calibration_record",
+    "params_from_record", "calibrated_params", "resolve_params"]
+
 GRAVITY = 9.80665  # m/s^2, standard gravity (converts the hanging weight L0 [N] to a mass)
 
 

@@ -24,6 +24,8 @@ import scipy.linalg
 
 from .element import LegFEM
 
+__all__ = ["ReducedLeg", "reduce_leg", "DiscreteLeg", "discretise"]
+
 
 @dataclass(frozen=True)
 class ReducedLeg:

@@ -13,6 +13,8 @@ from ..physics.params import MotorParams
 from ..physics.rollout import rollout
 from ..physics.simulate import DEFAULT_DT
 
+__all__ = ["LOSS_FIELDS", "energy_balance", "capacitances"]
+
 LOSS_FIELDS = {"electrical": "electrical_power", "damping": "damping_power",
                "friction": "friction_power"}
 """Energy flows integrated over the measured steps: name -> recorded step output [W]."""

@@ -21,6 +21,9 @@ from ..physics.params import TABLE1, MotorParams
 from ..physics.reduction import discretise, reduce_leg
 from ..physics.simulate import DEFAULT_DT
 
+__all__ = ["FEM_DT", "FEM_CYCLES", "FIG9_AXIAL_N", "FIG9_SHEAR_N", "quasi_static_tip",
+    "contact_window", "fig8_forces", "free_leg_response", "rhombus_metrics", "reduced_vs_fem"]
+
 FEM_DT = DEFAULT_DT / 10
 """Step of the full-FEM Newmark runs [s]."""
 FEM_CYCLES = 3

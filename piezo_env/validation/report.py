@@ -25,6 +25,8 @@ from ..physics.params import MotorParams
 from .figures import FIG9_AXIAL_N, FIG9_SHEAR_N
 from .speed import REPORT_LOADS, eq22, eq23_text
 
+__all__ = ["PAPER", "table_rows", "format_table"]
+
 PAPER = {
     "f1_hz": (77e3, "text: 'around 77 kHz'"),
     "tip_transverse_amplitude_m": (1.24e-6, "Fig. 5 / text: max transverse ~1.24 um"),

@@ -27,6 +27,8 @@ from .figures import (
 from .report import _json_ready, _params_dict, _plots
 from .speed import REPORT_LOADS, SLOPE_LOADS, _motor_set, eq22, eq23_text
 
+__all__ = ["run_validation"]
+
 
 def run_validation(plots_dir=None) -> dict:
     """Run every comparison; write the figures into ``plots_dir`` when given.

@@ -15,6 +15,9 @@ from ..physics.drives import PAPER_TRAPEZOID
 from ..physics.params import MotorParams
 from ..physics.simulate import DEFAULT_DT, simulate
 
+__all__ = ["SWEEP_CYCLES", "MEAN_CYCLES", "REPORT_LOADS", "SLOPE_LOADS", "STALL_EXTRA_LOADS",
+    "eq22", "eq23_text", "speed_sweep", "stall_load"]
+
 SWEEP_CYCLES = 14
 """Drive cycles per speed run [-] (as :func:`piezo_env.calibrate.model_speeds`)."""
 MEAN_CYCLES = 5

@@ -23,6 +23,8 @@ from ..kernel import (
     StepOutputs,
 )
 
+__all__ = ["BLAS_SWITCH_WORK", "one_blas_thread", "step", "run"]
+
 _BLAS: list | None = None
 
 
