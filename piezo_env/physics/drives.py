@@ -269,8 +269,13 @@ class Delta(PeriodicDrive):
     rests at 0; the lower stack plays the mirror image in time, V_l(phase) = V_u(-phase).
     The stacks therefore carry different shapes: ``voltage`` is the upper stack's shape,
     :meth:`lower_voltage` the lower's, and ``phase_shift_deg`` (0 by default) is an extra
-    lag of the lower stack. Pair B lags pair A by ``pair_shift_deg`` (180: with c >= 1/2
-    one pair is always on its contact side). ``direction='lower'`` plays the cycle backwards
+    lag of the lower stack. Pair B lags pair A by ``pair_shift_deg`` (180). With c >= 1/2
+    one pair is always on its contact side; with c > 1/2 (2/3 by default) both pairs walk
+    the contact line together, at the same height and speed, for c - 1/2 of a cycle at each
+    hand-over, so the load passes from one pair to the other without a pair dragging
+    backwards. The contact fraction sets only the timing along the triangle, not its shape:
+    without slip a full step moves the rod 2 X / c, X the tip's transverse amplitude (4 X at
+    c = 1/2, as the Rhomb; 3 X at c = 2/3). ``direction='lower'`` plays the cycle backwards
     in time (the tip goes round the triangle the other way), as a negative microstep rate
     does.
     """
@@ -282,7 +287,7 @@ class Delta(PeriodicDrive):
     """Peak-to-low voltage [V], [0, 1000]: the driver's voltage range (:meth:`from_limits`)."""
     offset: float = 0.0
     """Low level [V], [-1000, 1000]: the driver's lowest voltage."""
-    contact_fraction: float = 0.5
+    contact_fraction: float = 2.0 / 3.0
     """Fraction c of the cycle on the contact side of the triangle, [0.5, 0.9]."""
 
     def __post_init__(self):

@@ -49,7 +49,7 @@ def test_from_limits_spans_the_driver_range():
     for cls in (Rhomb, Delta):
         d = cls.from_limits(lim)
         assert (d.offset, d.amplitude) == (-10.0, 40.0)
-        v = d.table(4096)
+        v = d.table(6144)  # includes the Delta's corner at phase 1/6
         assert v.min() == pytest.approx(-10.0) and v.max() == pytest.approx(30.0)
 
 
