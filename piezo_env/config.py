@@ -77,6 +77,9 @@ class PiezoLegsConfig:
     task: str = "speed"
     """The task (:mod:`piezo_env.tasks`): 'speed' (top speed lifting or lowering the
     weight)."""
+    task_options: dict | None = None
+    """The task's own settings (its ``Options`` dataclass, see :mod:`piezo_env.tasks`), as
+    a dict; None: the task's defaults."""
     backend: str = DEFAULT_BACKEND
     """Physics backend (:mod:`piezo_env.physics.backends`): 'numpy' (reference) or
     'numba' (compiled)."""
@@ -143,6 +146,7 @@ class PiezoLegsConfig:
 
     def __post_init__(self):
         _choice("task", self.task, tuple(TASKS))
+        TASKS[self.task].make_options(self.task_options)  # names a bad option up front
         _choice("backend", self.backend, tuple(BACKENDS))
         try:
             mp = resolve_params(self.params)

@@ -19,9 +19,10 @@ from .config import RANDOMIZATION, PiezoLegsConfig, check_options
 from .physics.backends import get_backend
 from .physics.drives import CHANNEL_OF_ELECTRODE
 from .physics.kernel import Conditions, MotorState, motor_tables
+from .physics.params import GRAVITY
 from .physics.rollout import rollout
 from .physics.sensors import counter_normal
-from .tasks import make_task
+from .tasks import LOAD_MAX, make_task
 
 __all__ = ["PiezoLegsCore", "StepRecord"]
 
@@ -145,6 +146,7 @@ class PiezoLegsCore:
         fscale = np.ones(k)
         act = np.ones(k)
         keys = np.zeros(k, np.uint64)
+        draws: dict[str, np.ndarray] = {}
         for j, i in enumerate(idx.tolist()):  # draws from each motor's own generator
             rng = self.rngs[i]
             if rng is None:
@@ -155,6 +157,8 @@ class PiezoLegsCore:
                 loads[j] = override["load"]
             else:
                 loads[j] = self.task.reset_load(rng)
+            for name, value in self.task.draw(rng).items():
+                draws.setdefault(name, np.empty(k))[j] = value
             if c.randomize:
                 fscale[j] = rng.uniform(*RANDOMIZATION["friction_scale"])
                 pre[j] *= rng.uniform(*RANDOMIZATION["preload"])
@@ -185,12 +189,27 @@ class PiezoLegsCore:
         self.tip[idx] = 0.0
         self.normal[idx] = 0.0
         self.friction[idx] = 0.0
+        self.task.on_reset(self, idx, draws)
         return {
             "load_n": cond.load[idx].copy(),
             "preload_n": cond.preload[idx].copy(),
             "friction_scale": cond.friction.scale[idx, 0].copy(),
             "actuation": cond.actuation[idx, 0, 0].copy(),
+            **self.task.reset_info(self, idx),
         }
+
+    def set_load(self, idx, load) -> None:
+        """Change the hanging weight L0 [N] of the motors ``idx`` now (a load step within an
+        episode); the moving mass follows. Arrays handed out earlier do not change."""
+        idx = np.asarray(idx, np.intp)
+        load = np.broadcast_to(np.asarray(load, float), idx.shape)
+        if not np.all(np.isfinite(load) & (load >= 0.0) & (load <= LOAD_MAX)):
+            raise ValueError(f"load must be within [0, {LOAD_MAX}] N, got {load!r}")
+        cond = self.cond
+        new_load, new_mass = cond.load.copy(), cond.mass.copy()
+        new_load[idx] = load
+        new_mass[idx] = self.config.motor_params.rod_mass + load / GRAVITY
+        self.cond = cond._replace(load=new_load, mass=new_mass)
 
     def _noise(self, idx=None) -> np.ndarray:
         """Sensor noise [m] of motors idx (all if None) at their current step index."""
@@ -232,6 +251,7 @@ class PiezoLegsCore:
         self.v_meas = (x_meas - self.x_meas) / duration
         self.x_meas = x_meas
         rec = StepRecord(duration, (st.rod_x - x0) / duration, res.energy, clipped, freq)
+        self.task.on_step(self, rec)
         reward, reward_info = self.task.reward(self, rec)
         terminated = self.task.terminated(self)
         truncated = self.task.truncated(self)

@@ -10,8 +10,10 @@ Every method works on all N motors at once.
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -20,7 +22,7 @@ if TYPE_CHECKING:
     from ..config import PiezoLegsConfig
     from ..core import PiezoLegsCore, StepRecord
 
-__all__ = ["ObsField", "Task", "LOAD_MAX"]
+__all__ = ["ObsField", "Task", "NoOptions", "LOAD_MAX"]
 
 LOAD_MAX = 50.0
 """Upper bound of any hanging weight [N] (far beyond the motor's ~8 N stall)."""
@@ -49,15 +51,27 @@ class ObsField(NamedTuple):
         return self.names or tuple(f"{self.name}_{k}" for k in range(self.size))
 
 
+@dataclass(frozen=True)
+class NoOptions:
+    """A task without options of its own."""
+
+
 class Task(ABC):
-    """Base of the tasks; subclasses set ``name`` and register in :data:`TASKS`."""
+    """Base of the tasks; subclasses set ``name`` and register in :data:`TASKS`.
+
+    A task with settings of its own declares them as a frozen dataclass ``Options`` (one
+    docstring per field, SI units; checked in ``__post_init__``); the env keyword
+    ``task_options`` (a dict) fills it, and the task reads ``self.options``.
+    """
 
     name: str = ""
     step_info_keys: tuple[str, ...] = ()
     """Keys of the step info every step returns (front-ends rely on them)."""
+    Options: type = NoOptions
 
     def __init__(self, config: PiezoLegsConfig):
         self.config = config
+        self.options = self.make_options(config.task_options)
         self.fields = self.observation_spec()
         lo, hi = [], []
         for f in self.fields:
@@ -92,10 +106,39 @@ class Task(ABC):
             j += f.size
         return np.clip(obs, self._lo, self._hi, out=obs)
 
+    @classmethod
+    def make_options(cls, options: dict | None):
+        """The task's Options from a dict; an unknown key raises ValueError naming it."""
+        options = {} if options is None else options
+        if not isinstance(options, dict):
+            raise ValueError(f"task_options = {options!r} is invalid: it must be a dict or None")
+        names = [f.name for f in dataclasses.fields(cls.Options)]
+        unknown = [k for k in options if k not in names]
+        if unknown:
+            raise ValueError(f"unknown task option(s) {unknown} for task {cls.name!r}; "
+                             f"allowed: {names}")
+        return cls.Options(**options)
+
     # --- episode ---
     @abstractmethod
     def reset_load(self, rng: np.random.Generator) -> float:
         """The hanging weight L0 [N] of a new episode (no reset option given)."""
+
+    def draw(self, rng: np.random.Generator) -> dict[str, float]:
+        """This task's own per-episode draws for one motor (after the load), name -> value."""
+        return {}
+
+    def on_reset(self, core: PiezoLegsCore, idx: np.ndarray, draws: dict) -> None:
+        """Store the draws (name -> (len(idx),)) of the motors ``idx`` just reset."""
+        return None
+
+    def reset_info(self, core: PiezoLegsCore, idx: np.ndarray) -> dict:
+        """Extra reset info of the motors ``idx``, name -> (len(idx), ...)."""
+        return {}
+
+    def on_step(self, core: PiezoLegsCore, rec: StepRecord) -> None:
+        """Update the task's own state after the physics of a step (before the reward)."""
+        return None
 
     @abstractmethod
     def reward(self, core: PiezoLegsCore, rec: StepRecord) -> tuple[np.ndarray, dict]:
