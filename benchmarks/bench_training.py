@@ -30,9 +30,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: see README, 
 import numpy as np  # noqa: E402
 
 from agents.openloop import baselines as bl  # noqa: E402
+from agents.rl.build import build_model, make_vec_env, wrap_normalize  # noqa: E402
 from agents.rl.config import load_config  # noqa: E402
 from agents.rl.resolve import env_config  # noqa: E402
-from agents.rl.train import build_model, make_vec_env, wrap_normalize  # noqa: E402
 
 LOAD = 4.0
 

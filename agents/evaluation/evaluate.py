@@ -21,209 +21,58 @@ policy when several runs are evaluated) and the figures
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from agents.evaluation import export
+from agents.evaluation.policy import (
+    EvalError,
+    PolicyRun,
+    applied_voltages,
+    resolve_run,
+    rollout_policy,
+)
+from agents.evaluation.tables import COLUMNS, format_table, json_value, write_results_csv
 from agents.openloop import baselines as bl
 from agents.rl import resolve
+from agents.rl.checkpoints import TrainError, load_model
 from agents.rl.config import ConfigError, TrainConfig
-from agents.rl.train import (
-    TrainError,
-    latest_checkpoint,
-    load_model,
-    load_vecnormalize,
-    read_run_config,
-)
+
+__all__ = [
+    "MAX_LOADS",
+    "MAX_SEEDS",
+    "LoadsError",
+    "evaluate",
+    "main",
+    "parse_loads",
+    "stall_load",
+    # defined in agents.evaluation.policy and .tables, importable from here as before
+    "COLUMNS",
+    "EvalError",
+    "PolicyRun",
+    "applied_voltages",
+    "format_table",
+    "resolve_run",
+    "rollout_policy",
+    "write_results_csv",
+]
+
 
 MAX_LOADS = 1000
 """Most loads a --loads sweep may hold."""
 MAX_SEEDS = 1000
 """Most evaluation seeds per load."""
 
-COLUMNS = {
-    "drive": "drive name: 'ppo' (or 'ppo:<run>' for several runs) or a baseline: paper, "
-             "sinusoid, tuned, optimised_range, optimised",
-    "label": "readable drive name",
-    "direction": "'lift' (weight moved up) or 'lower' (moved down)",
-    "load_n": "hanging weight L0 [N]",
-    "seeds": "evaluation episodes averaged (policy: one per seed; open-loop baselines on "
-             "the deterministic nominal motor: 1)",
-    "speed_mm_s": "rod speed along the task direction, mean over the second half of the "
-                  "episode, mean over seeds [mm/s]",
-    "speed_std_mm_s": "standard deviation of speed_mm_s over seeds [mm/s]",
-    "speed_min_mm_s": "lowest speed over seeds [mm/s]",
-    "speed_max_mm_s": "highest speed over seeds [mm/s]",
-    "electrical_power_w": "electrical input power, mean over the same window [W]",
-    "mechanical_power_w": "L0 times the upward rod speed [W] (negative when lowering)",
-    "efficiency": "mechanical_power_w / electrical_power_w when lifting (NaN when lowering)",
-    "current_limit_use": "peak channel capacitance * |dV/dt| / current_limit of the applied "
-                         "voltages over the window (1: the driver's slew limit is reached)",
-    "peak_current_a": "peak |channel current| from the physics over the window [A] "
-                      "(policy: of its exported cycle replayed; includes the motional part)",
-    "frequency_hz": "drive cycle frequency [Hz] (policy: of its exported cycle)",
-    "replay_speed_mm_s": "policy only: speed of its exported cycle replayed open loop on the "
-                         "physics core [mm/s]",
-    "replay_error_pct": "policy only: 100 * (replay - policy) / |policy| [%]",
-    "export_cycles": "policy only: drive cycles in the exported period (1 unless the "
-                     "policy's output repeats only every few cycles)",
-    "export_mismatch_v": "policy only: RMS difference [V] between the exported period and "
-                         "the one before it (0: the policy's output is exactly periodic)",
-    "export_candidates": "policy only: candidate cycles cut from a quasi-periodic "
-                         "output (0: the output is periodic, one cycle)",
-    "replay_spread_mm_s": "policy only: range of the candidate cycles' replay speeds "
-                          "[mm/s]; the exported one replays nearest the policy's speed",
-    "stall_load_n": "per drive and direction: load at which the lifting speed reaches 0 "
-                    "(linear interpolation over the sweep; extrapolated from the two "
-                    "heaviest loads when still lifting there); NaN when lowering",
-    "stall_extrapolated": "true when stall_load_n lies beyond the sweep",
-}
-POLICY_INFO_KEYS = ("rod_speed_mps", "electrical_power_w", "time_s")
-
-
-class EvalError(RuntimeError):
-    pass
-
 
 class LoadsError(EvalError, ValueError):
     """A --loads value outside the allowed format or range."""
-
-
-# --------------------------------------------------------------------------- policies
-
-
-@dataclass
-class PolicyRun:
-    """A trained run to evaluate."""
-
-    name: str
-    run: Path
-    cfg: TrainConfig
-    model_path: Path
-    norm_path: Path | None
-    model: object = None
-    env_config: object = None
-    extra: dict = field(default_factory=dict)
-
-
-def resolve_run(run, which: str = "best", name: str = "ppo") -> PolicyRun:
-    """The model and VecNormalize files of a run directory."""
-    run = Path(run)
-    if not run.is_dir():
-        raise EvalError(f"{run} is not a training run directory (no such folder)")
-    cfg = read_run_config(run)
-    if which not in ("best", "final", "latest"):
-        p = Path(which)
-        if not p.is_file():
-            raise EvalError(f"--model {which}: no such model file (expected best, final, "
-                            "latest or the path of a model .zip)")
-        norm = p.with_name("vecnormalize.pkl")
-        return PolicyRun(name, run, cfg, p, norm if norm.exists() else None)
-    cands = []
-    if which == "best":
-        cands.append((run / "best" / "best_model.zip", run / "best" / "vecnormalize.pkl"))
-    if which in ("best", "final"):
-        cands.append((run / "final_model.zip", run / "final_vecnormalize.pkl"))
-    for m, n in cands:
-        if m.exists():
-            return PolicyRun(name, run, cfg, m, n if n.exists() else None)
-    last = latest_checkpoint(run)
-    if last is None:
-        raise EvalError(f"{run} holds no model: no best/best_model.zip, final_model.zip or "
-                        "checkpoint")
-    return PolicyRun(name, run, cfg, last[0], last[1])
-
-
-def applied_voltages(config, actions: np.ndarray):
-    """The driver's output at every physics step of an episode, rebuilt from the actions
-    by the config's driver (:mod:`piezo_env.physics.driver`), as the env plays them.
-    Returns (t (S+1,), volts (S+1, 4), dt (S,))."""
-    c = config
-    if c.action_mode not in ("channels", "waveform"):
-        raise EvalError(f"action_mode {c.action_mode!r} is not supported by the evaluation")
-    player = c.player()
-    a = np.clip(np.asarray(actions, float), -1.0, 1.0)
-    u = np.zeros((1, 4))
-    vs, dts = [u[0].copy()], []
-    for ak in a:  # one env step at a time, as the env plays them
-        if c.action_mode == "waveform":
-            volts, level, _ = player.play(ak[None], u)
-            dts += [float(player.step_durations[level[0]])] * player.steps_per_cycle
-        else:
-            volts, _, _ = player.play(ak[None], u)
-            dts += [c.dt] * player.substeps
-        vs += list(volts[1:, 0])
-        u = volts[-1]
-    dts = np.array(dts)
-    return np.concatenate([[0.0], np.cumsum(dts)]), np.array(vs), dts
-
-
-def rollout_policy(pr: PolicyRun, load: float, n_seeds: int, seed: int = 12345) -> dict:
-    """One deterministic episode per seed at a fixed load. Returns per-seed metrics and
-    the applied voltages of seed 0."""
-    from piezo_env.sb3 import make_sb3_vec_env
-
-    kw = resolve.env_kwargs(pr.cfg, load=float(load), randomize=False)
-    venv = make_sb3_vec_env(n_seeds, seed=seed, info_keys=POLICY_INFO_KEYS, **kw)
-    env = venv
-    if pr.norm_path is not None:
-        env = load_vecnormalize(pr.norm_path, venv)
-        env.training = False
-        env.norm_reward = False
-    elif pr.cfg.normalize.obs:
-        raise EvalError(f"{pr.model_path}: the VecNormalize statistics the policy needs are "
-                        "missing")
-    config = venv.config
-    obs = env.reset()
-    n = n_seeds
-    alive = np.ones(n, bool)
-    acts = [[] for _ in range(n)]
-    recs = [[] for _ in range(n)]  # (t_end, v, p)
-    while alive.any():
-        action, _ = pr.model.predict(obs, deterministic=True)
-        obs, _, dones, infos = env.step(action)
-        for i in np.flatnonzero(alive):
-            acts[i].append(np.clip(action[i], -1, 1))
-            inf = infos[i]
-            recs[i].append((inf["time_s"], inf["rod_speed_mps"], inf["electrical_power_w"]))
-            if dones[i]:
-                alive[i] = False
-    sign = 1.0 if config.direction == "lift" else -1.0
-    speeds, powers, slews = [], [], []
-    for i in range(n):
-        r = np.array(recs[i])
-        t_end = r[:, 0]
-        t_start = np.concatenate([[0.0], t_end[:-1]])
-        w = t_start >= 0.5 * t_end[-1] - 1e-12
-        d = t_end[w] - t_start[w]
-        speeds.append(sign * (r[w, 1] * d).sum() / d.sum() * 1e3)
-        powers.append((r[w, 2] * d).sum() / d.sum())
-        tt, vv, dts = applied_voltages(config, np.array(acts[i]))
-        ws = tt[:-1] >= 0.5 * tt[-1] - 1e-12
-        slew = np.abs(np.diff(vv, axis=0)).max(axis=1) / dts
-        slews.append(float(slew[ws].max() / config.slew_rate))
-        if i == 0:
-            first = (tt, vv, dts, np.array(acts[0]))
-    venv.close()
-    tt, vv, dts, a0 = first
-    if config.action_mode == "waveform":
-        cands = [export.cycle_from_waveform(config, load, tt, vv, dts, a0)]
-    else:
-        k = config.substeps
-        cands = export.channel_cycle_candidates(config, load, tt[::k], vv[::k])
-    cyc, cand_speeds = export.select_cycle(cands, float(speeds[0]), config.motor_params,
-                                           config.episode_duration, config.slew_rate,
-                                           config.friction)
-    return {"speeds": np.array(speeds), "powers": np.array(powers),
-            "current_limit_use": float(np.max(slews)), "cycle": cyc, "config": config,
-            "candidate_speeds": cand_speeds}
 
 
 # --------------------------------------------------------------------------- sweep
@@ -270,7 +119,7 @@ def parse_loads(text: str) -> list[float]:
     return [number(x) for x in items]
 
 
-def stall_load(loads, speeds) -> tuple[float, bool]:
+def stall_load(loads: Sequence[float], speeds: Sequence[float]) -> tuple[float, bool]:
     """First zero crossing of speed(load) by linear interpolation; beyond the sweep,
     linear extrapolation from the two heaviest loads (flag True)."""
     x = np.asarray(loads, float)
@@ -287,12 +136,9 @@ def stall_load(loads, speeds) -> tuple[float, bool]:
     return float(x[-1] + y[-1] * (x[-1] - x[-2]) / (y[-2] - y[-1])), True
 
 
-def _nan(x):
-    return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else x
-
-
-def evaluate(runs: list[PolicyRun], loads, directions, n_seeds: int, out: Path,
-             budget: bl.Budget | None = None, log=print, plots: bool = True) -> dict:
+def evaluate(runs: list[PolicyRun], loads: Sequence[float], directions: Sequence[str],
+             n_seeds: int, out: Path, budget: bl.Budget | None = None,
+             log: Callable[..., Any] = print, plots: bool = True) -> dict:
     """Evaluate policies and baselines; write results and figures to ``out``."""
     t0 = time.time()
     out = Path(out)
@@ -384,7 +230,7 @@ def evaluate(runs: list[PolicyRun], loads, directions, n_seeds: int, out: Path,
                 r["stall_load_n"] = s
                 r["stall_extrapolated"] = ext
             summary.setdefault(d, {})[drive] = {
-                "label": rs[0]["label"], "stall_load_n": _nan(s), "stall_extrapolated": ext,
+                "label": rs[0]["label"], "stall_load_n": json_value(s), "stall_extrapolated": ext,
                 "speed_mm_s": {f"{r['load_n']:g}": r["speed_mm_s"] for r in rs},
                 "mean_speed_mm_s": float(np.mean([r["speed_mm_s"] for r in rs])),
             }
@@ -404,7 +250,7 @@ def evaluate(runs: list[PolicyRun], loads, directions, n_seeds: int, out: Path,
                   "vecnormalize": str(p.norm_path) if p.norm_path else None} for p in runs],
         "loads": list(loads), "directions": list(directions), "seeds": n_seeds,
         "columns": COLUMNS,
-        "rows": [{k: _nan(v) for k, v in r.items()} for r in rows],
+        "rows": [{k: json_value(v) for k, v in r.items()} for r in rows],
         "summary": summary,
         "baseline_drives": {d: {n: [r["drive"] for r in sweeps[d]["baselines"][n]]
                                 for n in bl.BASELINES} for d in directions},
@@ -451,77 +297,8 @@ def _detail_from_replay(cyc: export.Cycle, rep: export.Replay, label: str) -> di
             "tip": rep.tip[sel][:, 0], "tip_t": rep.t[sel] - rep.t[sel][0]}
 
 
-def write_results_csv(path: Path, rows: list[dict]) -> None:
-    cols = list(COLUMNS)
-    with Path(path).open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
-
-
-# --------------------------------------------------------------------------- table
-
-
-def format_table(result: dict) -> str:
-    """The comparison table: speed [mm/s] per load and drive, stall load, power."""
-    rows = result["rows"]
-    lines = []
-    for d in result["directions"]:
-        rs = [r for r in rows if r["direction"] == d]
-        drives = list(dict.fromkeys(r["drive"] for r in rs))
-        loads = sorted({r["load_n"] for r in rs})
-        short = {"paper": "paper", "sinusoid": "sine", "tuned": "tuned",
-                 "optimised_range": "opt-range", "optimised": "opt-load"}
-        heads = []
-        for dr in drives:
-            heads.append(short.get(dr, dr))
-            if dr not in short:
-                heads.append("replay")
-        width = max(9, *(len(h) + 1 for h in heads))
-        lines.append(f"\n{d}: rod speed [mm/s] along the task direction "
-                     "(policy: mean +/- std over seeds)")
-        lines.append(f"{'L0 [N]':>7} " + "".join(f"{h:>{width}}" for h in heads))
-        by = {(r["drive"], r["load_n"]): r for r in rs}
-        for L in loads:
-            cells = []
-            for dr in drives:
-                r = by.get((dr, L))
-                if r is None:
-                    cells.append("-")
-                    continue
-                if dr in short:
-                    cells.append(f"{r['speed_mm_s']:.2f}")
-                else:
-                    sd = r["speed_std_mm_s"] or 0.0
-                    cells.append(f"{r['speed_mm_s']:.2f}" + (f"+-{sd:.2f}" if sd > 5e-3 else ""))
-                    rp = r.get("replay_speed_mm_s")
-                    cells.append("-" if rp is None else f"{rp:.2f}")
-            lines.append(f"{L:7.2f} " + "".join(f"{c:>{width}}" for c in cells))
-        if d == "lift":
-            cells = []
-            for dr in drives:
-                s = result["summary"][d][dr]
-                v = s["stall_load_n"]
-                cells.append("inf" if v is None else f"{v:.2f}" + ("*" if s[
-                    "stall_extrapolated"] else ""))
-                if dr not in short:
-                    cells.append("")
-            lines.append(f"{'stall':>7} " + "".join(f"{c:>{width}}" for c in cells))
-        cells = []
-        for dr in drives:
-            ps = [r["electrical_power_w"] for r in rs if r["drive"] == dr]
-            cells.append(f"{1e3 * np.mean(ps):.0f}")
-            if dr not in short:
-                cells.append("")
-        lines.append(f"{'P [mW]':>7} " + "".join(f"{c:>{width}}" for c in cells))
-    lines.append("stall: load [N] where lifting stops (* extrapolated beyond the sweep); "
-                 "P: mean electrical power over the sweep; replay: the exported cycle played "
-                 "open loop")
-    return "\n".join(lines)
-
-
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
+    """The piezo-eval command line; returns the exit status."""
     ap = argparse.ArgumentParser(prog="piezo-eval", description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="*", metavar="RUN_DIR", help="training run directories")
     ap.add_argument("--loads", default="0:7:8",

@@ -11,17 +11,15 @@ import numpy as np
 import pytest
 
 from agents.evaluation import export
-from agents.evaluation.evaluate import (
-    COLUMNS,
+from agents.evaluation.evaluate import main, parse_loads, stall_load
+from agents.evaluation.policy import (
     EvalError,
     PolicyRun,
     applied_voltages,
-    main,
-    parse_loads,
     resolve_run,
     rollout_policy,
-    stall_load,
 )
+from agents.evaluation.tables import COLUMNS
 from agents.rl.config import from_dict
 from piezo_env.physics import Trapezoid
 
@@ -115,7 +113,7 @@ def _scripted_run(env, policy_factory, tmp_path):
     cfg = from_dict({"env_id": env.pop("env_id", "PiezoLegs-v0"), "env": env,
                      "normalize": {"obs": False, "reward": False}})
     pr = PolicyRun("scripted", tmp_path, cfg, tmp_path / "none.zip", None)
-    from agents.rl.train import env_kwargs_of
+    from agents.rl.build import env_kwargs_of
     from piezo_env.config import PiezoLegsConfig
 
     pr.model = policy_factory(PiezoLegsConfig.from_kwargs(**env_kwargs_of(cfg)))
@@ -153,7 +151,7 @@ def test_exported_waveform_cycle_replays_within_2_percent(tmp_path):
 def test_trained_policy_replay_is_reported(trained_run):
     """The tiny trained policy's replay is close to its own speed (absolute, mm/s: an
     untrained drive barely moves the rod)."""
-    from agents.rl.train import load_model
+    from agents.rl.checkpoints import load_model
 
     pr = resolve_run(trained_run)
     pr.model = load_model(pr.model_path)

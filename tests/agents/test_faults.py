@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from agents.rl import checkpoints as ckpts
 from agents.rl import train as tr
 from agents.rl.config import load_config
 
@@ -103,7 +104,7 @@ def test_second_interrupt_mid_write_leaves_no_checkpoint_resume_picks(
     only temporary files were written, removed, and resume takes the older checkpoint."""
     cfg = load_config(tiny_config, ["eval.freq=0", "total_timesteps=4096"])
     run = tmp_path / "run"
-    real = tr._write_model
+    real = ckpts._write_model
 
     def cut(model, f):
         if model.num_timesteps == 1024:
@@ -111,14 +112,14 @@ def test_second_interrupt_mid_write_leaves_no_checkpoint_resume_picks(
         f.write(b"PK\x03\x04 half a zip")
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(tr, "_write_model", cut)
+    monkeypatch.setattr(ckpts, "_write_model", cut)
     with pytest.raises(KeyboardInterrupt):
         tr.train(cfg, run, extra_callbacks=[_interrupt_at(1500)], log=_quiet)
     names = sorted(p.name for p in (run / "checkpoints").iterdir())
     assert "model_1024_steps.zip" in names and not any(".tmp-" in n for n in names)
     assert not [n for n in names if n.endswith(".zip") and n != "model_1024_steps.zip"]
     assert tr.latest_checkpoint(run)[2] == 1024
-    monkeypatch.setattr(tr, "_write_model", real)
+    monkeypatch.setattr(ckpts, "_write_model", real)
     capsys.readouterr()
     assert tr.main(["--resume", str(run), "--set", "total_timesteps=2048"]) == 0
     assert "from model_1024_steps.zip" in capsys.readouterr().out
@@ -129,7 +130,7 @@ def test_signals_during_a_write_are_held(tiny_config, tmp_path, monkeypatch):
     stops; SIGINT again during the interrupt's own save: ignored, the save completes."""
     cfg = load_config(tiny_config, ["eval.freq=0", "total_timesteps=4096"])
     run = tmp_path / "run"
-    real = tr._write_model
+    real = ckpts._write_model
     calls = []
 
     def signalled(model, f):
@@ -138,7 +139,7 @@ def test_signals_during_a_write_are_held(tiny_config, tmp_path, monkeypatch):
         time.sleep(0.05)
         return real(model, f)
 
-    monkeypatch.setattr(tr, "_write_model", signalled)
+    monkeypatch.setattr(ckpts, "_write_model", signalled)
     with pytest.raises(KeyboardInterrupt) as e:
         tr.train(cfg, run, log=_quiet)
     assert isinstance(e.value, tr.Interrupted) and e.value.exit_status == 130

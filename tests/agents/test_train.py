@@ -10,8 +10,9 @@ import shutil
 
 import pytest
 
+from agents.rl.checkpoints import TrainError, latest_checkpoint, load_model
 from agents.rl.config import load_config
-from agents.rl.train import TrainError, latest_checkpoint, load_model, main, train
+from agents.rl.train import main, train
 
 
 def _rows(path):

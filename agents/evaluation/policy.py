@@ -1,0 +1,162 @@
+"""The trained policies piezo-eval runs: a run directory's model and VecNormalize files
+(:class:`PolicyRun`, :func:`resolve_run`), deterministic fixed-load episodes with their
+metrics and exported drive cycle (:func:`rollout_policy`), and the driver voltages the
+env applied for a sequence of actions (:func:`applied_voltages`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.evaluation import export
+from agents.rl import resolve
+from agents.rl.checkpoints import latest_checkpoint, load_vecnormalize, read_run_config
+from agents.rl.config import TrainConfig
+
+__all__ = [
+    "POLICY_INFO_KEYS",
+    "EvalError",
+    "PolicyRun",
+    "applied_voltages",
+    "resolve_run",
+    "rollout_policy",
+]
+
+POLICY_INFO_KEYS = ("rod_speed_mps", "electrical_power_w", "time_s")
+"""The env info keys a policy rollout records."""
+
+
+class EvalError(RuntimeError):
+    """An evaluation that cannot run (a missing run or model, a bad option)."""
+
+
+@dataclass
+class PolicyRun:
+    """A trained run to evaluate."""
+
+    name: str
+    run: Path
+    cfg: TrainConfig
+    model_path: Path
+    norm_path: Path | None
+    model: object = None
+    env_config: object = None
+    extra: dict = field(default_factory=dict)
+
+
+def resolve_run(run: str | Path, which: str = "best", name: str = "ppo") -> PolicyRun:
+    """The model and VecNormalize files of a run directory."""
+    run = Path(run)
+    if not run.is_dir():
+        raise EvalError(f"{run} is not a training run directory (no such folder)")
+    cfg = read_run_config(run)
+    if which not in ("best", "final", "latest"):
+        p = Path(which)
+        if not p.is_file():
+            raise EvalError(f"--model {which}: no such model file (expected best, final, "
+                            "latest or the path of a model .zip)")
+        norm = p.with_name("vecnormalize.pkl")
+        return PolicyRun(name, run, cfg, p, norm if norm.exists() else None)
+    cands = []
+    if which == "best":
+        cands.append((run / "best" / "best_model.zip", run / "best" / "vecnormalize.pkl"))
+    if which in ("best", "final"):
+        cands.append((run / "final_model.zip", run / "final_vecnormalize.pkl"))
+    for m, n in cands:
+        if m.exists():
+            return PolicyRun(name, run, cfg, m, n if n.exists() else None)
+    last = latest_checkpoint(run)
+    if last is None:
+        raise EvalError(f"{run} holds no model: no best/best_model.zip, final_model.zip or "
+                        "checkpoint")
+    return PolicyRun(name, run, cfg, last[0], last[1])
+
+
+def applied_voltages(config: Any, actions: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The driver's output at every physics step of an episode, rebuilt from the actions
+    by the config's driver (:mod:`piezo_env.physics.driver`), as the env plays them.
+    Returns (t (S+1,), volts (S+1, 4), dt (S,))."""
+    c = config
+    if c.action_mode not in ("channels", "waveform"):
+        raise EvalError(f"action_mode {c.action_mode!r} is not supported by the evaluation")
+    player = c.player()
+    a = np.clip(np.asarray(actions, float), -1.0, 1.0)
+    u = np.zeros((1, 4))
+    vs, dts = [u[0].copy()], []
+    for ak in a:  # one env step at a time, as the env plays them
+        if c.action_mode == "waveform":
+            volts, level, _ = player.play(ak[None], u)
+            dts += [float(player.step_durations[level[0]])] * player.steps_per_cycle
+        else:
+            volts, _, _ = player.play(ak[None], u)
+            dts += [c.dt] * player.substeps
+        vs += list(volts[1:, 0])
+        u = volts[-1]
+    dts = np.array(dts)
+    return np.concatenate([[0.0], np.cumsum(dts)]), np.array(vs), dts
+
+
+def rollout_policy(pr: PolicyRun, load: float, n_seeds: int, seed: int = 12345) -> dict:
+    """One deterministic episode per seed at a fixed load. Returns per-seed metrics and
+    the applied voltages of seed 0."""
+    from piezo_env.sb3 import make_sb3_vec_env
+
+    kw = resolve.env_kwargs(pr.cfg, load=float(load), randomize=False)
+    venv = make_sb3_vec_env(n_seeds, seed=seed, info_keys=POLICY_INFO_KEYS, **kw)
+    env = venv
+    if pr.norm_path is not None:
+        env = load_vecnormalize(pr.norm_path, venv)
+        env.training = False
+        env.norm_reward = False
+    elif pr.cfg.normalize.obs:
+        raise EvalError(f"{pr.model_path}: the VecNormalize statistics the policy needs are "
+                        "missing")
+    config = venv.config
+    obs = env.reset()
+    n = n_seeds
+    alive = np.ones(n, bool)
+    acts = [[] for _ in range(n)]
+    recs = [[] for _ in range(n)]  # (t_end, v, p)
+    while alive.any():
+        action, _ = pr.model.predict(obs, deterministic=True)
+        obs, _, dones, infos = env.step(action)
+        for i in np.flatnonzero(alive):
+            acts[i].append(np.clip(action[i], -1, 1))
+            inf = infos[i]
+            recs[i].append((inf["time_s"], inf["rod_speed_mps"], inf["electrical_power_w"]))
+            if dones[i]:
+                alive[i] = False
+    sign = 1.0 if config.direction == "lift" else -1.0
+    speeds, powers, slews = [], [], []
+    for i in range(n):
+        r = np.array(recs[i])
+        t_end = r[:, 0]
+        t_start = np.concatenate([[0.0], t_end[:-1]])
+        w = t_start >= 0.5 * t_end[-1] - 1e-12
+        d = t_end[w] - t_start[w]
+        speeds.append(sign * (r[w, 1] * d).sum() / d.sum() * 1e3)
+        powers.append((r[w, 2] * d).sum() / d.sum())
+        tt, vv, dts = applied_voltages(config, np.array(acts[i]))
+        ws = tt[:-1] >= 0.5 * tt[-1] - 1e-12
+        slew = np.abs(np.diff(vv, axis=0)).max(axis=1) / dts
+        slews.append(float(slew[ws].max() / config.slew_rate))
+        if i == 0:
+            first = (tt, vv, dts, np.array(acts[0]))
+    venv.close()
+    tt, vv, dts, a0 = first
+    if config.action_mode == "waveform":
+        cands = [export.cycle_from_waveform(config, load, tt, vv, dts, a0)]
+    else:
+        k = config.substeps
+        cands = export.channel_cycle_candidates(config, load, tt[::k], vv[::k])
+    cyc, cand_speeds = export.select_cycle(cands, float(speeds[0]), config.motor_params,
+                                           config.episode_duration, config.slew_rate,
+                                           config.friction)
+    return {"speeds": np.array(speeds), "powers": np.array(powers),
+            "current_limit_use": float(np.max(slews)), "cycle": cyc, "config": config,
+            "candidate_speeds": cand_speeds}
