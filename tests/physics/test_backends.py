@@ -70,18 +70,46 @@ def _agree(ra, rb):
     _close("energy", ra.energy, rb.energy)
 
 
+def _sub(cond, idx):
+    """The conditions of the motors idx (a slice)."""
+    f = cond.friction._replace(**{k: v[idx] for k, v in cond.friction._asdict().items()})
+    return cond._replace(load=cond.load[idx], preload=cond.preload[idx], mass=cond.mass[idx],
+                         friction=f, actuation=cond.actuation[idx])
+
+
+def _motors(res, idx):
+    """A run's result restricted to the motors idx (a slice)."""
+    return res._replace(
+        state=res.state._replace(**{k: v[idx] for k, v in res.state._asdict().items()}),
+        last=res.last._replace(**{k: v[idx] for k, v in res.last._asdict().items()}),
+        energy=res.energy[idx], records={k: v[:, idx] for k, v in res.records.items()})
+
+
 @pytest.mark.parametrize("friction", LAWS)
-@pytest.mark.parametrize("m, n_steps", [(1, 10_000), (7, 10_000), (1024, 400)])
-def test_run_agrees_with_numpy(friction, m, n_steps):
+def test_run_agrees_with_numpy(friction):
     """Every output of every step (rod, tips, normal and friction forces, slips, charges,
-    currents, powers), the final state and the electrical energy: numba = numpy to 1e-10
-    relative, multi-rate, per-motor conditions, 1, 7 (serial kernel) and 1024 motors
-    (parallel kernel)."""
-    tables, st, volts, cond, rate = _case(friction, m, n_steps)
-    ra = NB.run(tables, st, volts, cond, rate, record_every=1)
+    currents, powers), the final state and the electrical energy over 10^4 steps: numba =
+    numpy to 1e-10 relative, multi-rate, per-motor conditions, for a batch of 7 and for
+    motors of it run alone (batch of 1; numpy's own batch independence is tested in
+    test_multirate)."""
+    tables, st, volts, cond, rate = _case(friction, 7, 10_000)
     rb = NP.run(tables, st, volts, cond, rate, record_every=1)
+    ra = NB.run(tables, st, volts, cond, rate, record_every=1)
     _agree(ra, rb)
     assert np.ptp(ra.records["rod_x"]) > 0.0  # the motors did move
+    for j in (0, 2):  # lifting and lowering
+        one = slice(j, j + 1)
+        r1 = NB.run(tables, tables.initial_state(1), volts[:, one], _sub(cond, one), rate[one],
+                    record_every=1)
+        _agree(r1, _motors(rb, one))
+
+
+@pytest.mark.parametrize("friction", LAWS)
+def test_run_agrees_with_numpy_1024_motors(friction):
+    """The same on 1024 motors (the parallel kernel), 400 steps."""
+    tables, st, volts, cond, rate = _case(friction, 1024, 400, seed=1)
+    _agree(NB.run(tables, st, volts, cond, rate, record_every=1),
+           NP.run(tables, st, volts, cond, rate, record_every=1))
 
 
 def test_single_rate_step_and_recording_subsets():
@@ -176,16 +204,11 @@ def test_thread_count_and_batch_size_independence():
         np.testing.assert_array_equal(r1.records[name], r2.records[name], err_msg=name)
     np.testing.assert_array_equal(r1.energy, r2.energy)
 
-    def sub(c, idx):
-        f = c.friction._replace(**{k: v[idx] for k, v in c.friction._asdict().items()})
-        return c._replace(load=c.load[idx], preload=c.preload[idx], mass=c.mass[idx],
-                          friction=f, actuation=c.actuation[idx])
-
-    r7 = NB.run(tables, tables.initial_state(7), volts[:, :7], sub(cond, slice(0, 7)),
+    r7 = NB.run(tables, tables.initial_state(7), volts[:, :7], _sub(cond, slice(0, 7)),
                 rate[:7], record_every=10)
     for j in (0, 3, 6):
         one = NB.run(tables, tables.initial_state(1), volts[:, j:j + 1],
-                     sub(cond, slice(j, j + 1)), rate[j:j + 1], record_every=10)
+                     _sub(cond, slice(j, j + 1)), rate[j:j + 1], record_every=10)
         for name in one.records:
             np.testing.assert_array_equal(r7.records[name][:, j], one.records[name][:, 0])
             np.testing.assert_array_equal(r1.records[name][:, j], one.records[name][:, 0])
