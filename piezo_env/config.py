@@ -18,18 +18,22 @@ import numpy as np
 
 from .physics.backends import BACKENDS, DEFAULT_BACKEND
 from .physics.driver import CyclePlayer, DriverLimits, RampPlayer
+from .physics.drives import Delta, Rhomb
 from .physics.friction import LAWS
+from .physics.microstep import MicrostepPlayer
 from .physics.params import MotorParams, resolve_params
+from .physics.sensors import Encoder
 from .physics.simulate import DEFAULT_DT
 from .tasks import LOAD_MAX, TASKS
 
 __all__ = ["PiezoLegsConfig", "make_config", "check_options", "RANDOMIZATION", "LOAD_MAX",
            "RESET_OPTIONS", "ACTION_MODES", "OBSERVE", "RENDER_MODES"]
 
-ACTION_MODES = ("channels", "electrodes", "waveform")
+ACTION_MODES = ("channels", "electrodes", "waveform", "microstep")
 OBSERVE = ("sensor", "full")
 RENDER_MODES = ("rgb_array",)
-ActionMode = Literal["channels", "electrodes", "waveform"]
+ActionMode = Literal["channels", "electrodes", "waveform", "microstep"]
+MICROSTEP_TABLES = ("delta", "rhomb")
 
 RANDOMIZATION = {
     "friction_scale": (0.8, 1.2),
@@ -91,7 +95,9 @@ class PiezoLegsConfig:
     'lugre'."""
     action_mode: ActionMode = "channels"
     """'channels' (4 channel voltages per control period), 'electrodes' (8 electrode
-    voltages) or 'waveform' (one drive cycle per step: frequency + K-sample table)."""
+    voltages), 'waveform' (one drive cycle per step: frequency + K-sample table) or
+    'microstep' (a signed microstep rate per control period through the waveform table
+    ``microstep_table``, as a closed-loop PMD-class driver plays it)."""
     control_period: float = 25e-6
     """Duration of one env step in the channels and electrodes modes [s], [1e-6, 1e-2]."""
     physics_dt: float | None = None
@@ -123,6 +129,17 @@ class PiezoLegsConfig:
     """K, samples of the waveform table, [2, 1024]."""
     steps_per_cycle: int = 64
     """Physics steps per drive cycle in the waveform mode, [4, 4096]."""
+    microstep_table: Literal["delta", "rhomb"] = "delta"
+    """The microstep mode's waveform table: 'delta' (linear, for accuracy) or 'rhomb' (the
+    paper's trapezoid, for top speed); see docs/drive_modes.md."""
+    rate_curve: float = 3.0
+    """Microstep mode: rate = sign(a) |a|^rate_curve x the largest rate (max_frequency x
+    8192 microsteps/s), so small actions command fine rates, [1, 5]."""
+    encoder_resolution: float = 0.0
+    """Linear encoder's count [m] (1.22e-9 for a Mercury II-class encoder), 0 or
+    [1e-12, 1e-3]; 0: the position sensor is not quantised."""
+    encoder_latency: int = 0
+    """Whole control periods by which the position reading lags, [0, 100]."""
     clock_frequency: float = 925.0
     """Frequency of the drive clock whose phase (sin, cos) is observed [Hz], [1e-3, 1e5]."""
     observe: Literal["sensor", "full"] = "sensor"
@@ -205,6 +222,11 @@ class PiezoLegsConfig:
                     f"[{fast:.3g}, {slow:.3g}] s outside the allowed [1e-8, 1e-2] s"
                 )
         _number("clock_frequency", self.clock_frequency, 1e-3, 1e5, "Hz")
+        _choice("microstep_table", self.microstep_table, MICROSTEP_TABLES)
+        _number("rate_curve", self.rate_curve, 1.0, 5.0)
+        if self.encoder_resolution != 0:
+            _number("encoder_resolution", self.encoder_resolution, 1e-12, 1e-3, "m")
+        _number("encoder_latency", self.encoder_latency, 0, 100, integer=True)
         _choice("observe", self.observe, OBSERVE)
         _flag("observe_load", self.observe_load)
         _number("position_noise", self.position_noise, 0.0, 1e-3, "m")
@@ -238,7 +260,8 @@ class PiezoLegsConfig:
 
     @property
     def action_dim(self) -> int:
-        return {"channels": 4, "electrodes": 8}.get(self.action_mode, self.waveform_samples + 1)
+        return {"channels": 4, "electrodes": 8, "microstep": 1}.get(self.action_mode,
+                                                                     self.waveform_samples + 1)
 
     @property
     def substeps(self) -> int:
@@ -263,13 +286,24 @@ class PiezoLegsConfig:
         """Largest |dV/dt| of a driver output [V/s]: current_limit / channel capacitance."""
         return self.limits.slew_rate(self.motor_params)
 
-    def player(self) -> RampPlayer | CyclePlayer:
+    def player(self) -> RampPlayer | CyclePlayer | MicrostepPlayer:
         """How the driver plays this config's actions (:mod:`piezo_env.physics.driver`)."""
         if self.action_mode == "waveform":
             return CyclePlayer(self.limits, self.slew_rate,
                                tuple(self.frequency_grid.tolist()), self.waveform_samples,
                                self.steps_per_cycle, self.direction)
+        if self.action_mode == "microstep":
+            table = {"delta": Delta, "rhomb": Rhomb}[self.microstep_table]
+            return MicrostepPlayer(self.limits, self.slew_rate, table.from_limits(self.limits))
         return RampPlayer(self.limits, self.slew_rate, self.control_period, self.substeps)
+
+    def encoder(self) -> Encoder | None:
+        """The position encoder (None when ``encoder_resolution`` is 0 and there is no
+        latency: the reading is the rod position plus ``position_noise``)."""
+        if self.encoder_resolution == 0 and self.encoder_latency == 0:
+            return None
+        return Encoder(self.encoder_resolution or 1e-12, self.position_noise,
+                       self.encoder_latency)
 
     @property
     def frequency_grid(self) -> np.ndarray:

@@ -68,6 +68,7 @@ class PiezoLegsCore:
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.rngs: list[np.random.Generator | None] = [None] * n
         self.waveform = c.action_mode == "waveform"
+        self.microstep = c.action_mode == "microstep"
         self.n_out = 8 if c.action_mode == "electrodes" else 4
         self.action_dim = c.action_dim
         self.task = make_task(c)
@@ -91,6 +92,14 @@ class PiezoLegsCore:
         self.normal = z((n, 4))
         self.friction = z((n, 4))
         self.noise_key = z(n, np.uint64)
+        self.table_position = z(n)
+        """Microstep mode: each motor's position in the waveform table [microsteps]."""
+        self.rate = z(n)
+        """Microstep mode: the rate played over the last step [microsteps/s]."""
+        self.encoder = c.encoder()
+        self.counts = z(n, np.int64)
+        """Encoder reading [counts] (with an encoder)."""
+        self.enc_state = self.encoder.init(n) if self.encoder is not None else None
 
     # --- construction and pickling ---
     def _build_model(self):
@@ -128,6 +137,8 @@ class PiezoLegsCore:
         c = self.config
         a0 = np.clip((0.0 - c.voltage_min) / (0.5 * (c.voltage_max - c.voltage_min)) - 1.0,
                      -1.0, 1.0)
+        if self.microstep:
+            return np.zeros(self.action_dim)  # rate 0: the table stays where it is
         a = np.full(self.action_dim, a0)
         if self.waveform:
             a[0] = -1.0
@@ -189,6 +200,16 @@ class PiezoLegsCore:
         self.tip[idx] = 0.0
         self.normal[idx] = 0.0
         self.friction[idx] = 0.0
+        if self.microstep:
+            self.table_position = self.table_position.copy()
+            self.table_position[idx] = 0.0
+            self.rate = self.rate.copy()
+            self.rate[idx] = 0.0
+        if self.encoder is not None:
+            self.enc_state = self.encoder.reset(self.enc_state, idx, 0.0)
+            self.counts = self.counts.copy()
+            self.counts[idx] = 0
+            self.x_meas[idx] = 0.0
         self.task.on_reset(self, idx, draws)
         return {
             "load_n": cond.load[idx].copy(),
@@ -211,6 +232,16 @@ class PiezoLegsCore:
         new_mass[idx] = self.config.motor_params.rod_mass + load / GRAVITY
         self.cond = cond._replace(load=new_load, mass=new_mass)
 
+    def _measure(self, x: np.ndarray) -> np.ndarray:
+        """The position reading [m] of every motor after a step: the encoder's count (with
+        its noise and latency), or the rod position plus the sensor noise."""
+        if self.encoder is None:
+            return x + self._noise()
+        keys = self.noise_key if self.config.position_noise > 0.0 else None
+        counters = self.steps if keys is not None else None
+        self.counts, self.enc_state = self.encoder.read(self.enc_state, x, keys, counters)
+        return self.encoder.to_length(self.counts)
+
     def _noise(self, idx=None) -> np.ndarray:
         """Sensor noise [m] of motors idx (all if None) at their current step index."""
         s = self.config.position_noise
@@ -232,6 +263,15 @@ class PiezoLegsCore:
             freq = self.player.grid[level]
             duration = 1.0 / freq
             rate = level
+        elif self.microstep:
+            c = self.config
+            a0 = a[:, 0]
+            cmd = np.sign(a0) * np.abs(a0) ** c.rate_curve * self.player.max_rate
+            volts, self.table_position, clipped, _ = self.player.play(
+                cmd, self.table_position, self.u, c.control_period, c.substeps)
+            self.rate = cmd
+            u1 = volts[-1]
+            freq, rate, duration = None, None, c.control_period
         else:
             volts, u1, clipped = self.player.play(a, self.u)
             freq, rate, duration = None, None, self.config.control_period
@@ -247,7 +287,7 @@ class PiezoLegsCore:
         self.prev_action = a
         self.t = self.t + duration
         self.steps = self.steps + 1
-        x_meas = st.rod_x + self._noise()
+        x_meas = self._measure(st.rod_x)
         self.v_meas = (x_meas - self.x_meas) / duration
         self.x_meas = x_meas
         rec = StepRecord(duration, (st.rod_x - x0) / duration, res.energy, clipped, freq)
