@@ -1,6 +1,7 @@
 """SB3 callbacks of piezo-train: the progress bar, the mean rod speed of each rollout,
-periodic atomic checkpoints, and the periodic evaluation whose best model is replaced only
-by a strictly better mean reward (also across resumed segments, via best/best.json).
+periodic atomic checkpoints, and the periodic evaluation (with its mean rod speed) whose
+best model is replaced only by a strictly better mean reward (also across resumed
+segments, via best/best.json).
 """
 
 from __future__ import annotations
@@ -13,13 +14,55 @@ from typing import Any
 from agents.rl.checkpoints import read_best, save_best, save_checkpoint
 from agents.rl.config import TrainConfig
 
-__all__ = ["ProgressBar", "make_callbacks"]
+__all__ = ["ProgressBar", "SpeedEvalCallback", "make_callbacks"]
 
 
 def _progress_callback_base():
     from stable_baselines3.common.callbacks import BaseCallback
 
     return BaseCallback
+
+
+def _eval_callback_base():
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    return EvalCallback
+
+
+class SpeedEvalCallback(_eval_callback_base()):
+    """SB3's EvalCallback that also measures each evaluation's mean rod speed along the
+    task direction [mm/s]: the mean of ``reward_speed`` over the evaluation's steps (the
+    steps evaluate_policy counts, as passed to the EvalCallback's per-step evaluation
+    hook). It is logged as ``eval/speed_mm_s`` with the evaluation's other eval/ values
+    and kept as :attr:`last_speed_mm_s`, already set when ``callback_on_new_best`` and
+    ``callback_after_eval`` run (an SB3 without that hook: no speed, None)."""
+
+    last_speed_mm_s: float | None = None
+    """Mean rod speed of the last evaluation [mm/s]; None before the first one, or when
+    the env reports no ``reward_speed``."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self._speed_sum = 0.0
+        self._speed_n = 0
+
+    def _on_step(self) -> bool:
+        if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:  # evaluates now
+            self.last_speed_mm_s = None
+            self._speed_sum, self._speed_n = 0.0, 0
+        return super()._on_step()
+
+    def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]
+                              ) -> None:
+        super()._log_success_callback(locals_, globals_)
+        v = (locals_.get("info") or {}).get("reward_speed")
+        if v is None:
+            return
+        self._speed_sum += float(v)
+        self._speed_n += 1
+        self.last_speed_mm_s = self._speed_sum / self._speed_n
+        # before the EvalCallback dumps the logger: in the evaluation's row
+        self.logger.record("eval/speed_mm_s", self.last_speed_mm_s)
 
 
 class ProgressBar(_progress_callback_base()):
@@ -84,9 +127,9 @@ def make_callbacks(cfg: TrainConfig, run: Path, eval_env: Any, segment: str, tot
                    ) -> Any:
     """The CallbackList of a training segment: rollout speed logger, progress bar up to
     ``total`` timesteps, checkpoints every ``cfg.checkpoint_freq`` timesteps and, with
-    ``eval_env``, the periodic evaluation logged to eval/ (eval/<segment>/ when resumed)
-    that saves a strictly better best model."""
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
+    ``eval_env``, the periodic evaluation (:class:`SpeedEvalCallback`) logged to eval/
+    (eval/<segment>/ when resumed) that saves a strictly better best model."""
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
     class SpeedLogger(BaseCallback):
         """Logs the mean rod speed along the task direction [mm/s] of each rollout."""
@@ -145,7 +188,7 @@ def make_callbacks(cfg: TrainConfig, run: Path, eval_env: Any, segment: str, tot
         cbs.append(Checkpoint(step_calls(cfg.checkpoint_freq)))
     if eval_env is not None and cfg.eval.freq > 0:
         best = read_best(run)
-        ev = EvalCallback(
+        ev = SpeedEvalCallback(
             eval_env, callback_on_new_best=SaveBest(best),
             n_eval_episodes=cfg.eval.n_episodes, eval_freq=step_calls(cfg.eval.freq),
             log_path=str(run / "eval" / segment) if segment else str(run / "eval"),
