@@ -128,7 +128,7 @@ def test_single_rate_step_and_recording_subsets():
         _close(name, getattr(oa, name), getattr(ob, name))
     volts = np.ascontiguousarray(np.broadcast_to(
         drive.electrodes(np.arange(101) * DEFAULT_DT)[:, None], (101, 3, 8)))
-    fields = ("tip", "normal", "electrical_power")
+    fields = ("normal", "tip", "electrical_power")
     ra = NB.run(tables, sa, volts, cond, record_every=7, fields=fields)
     rb = NP.run(tables, sb, volts, cond, record_every=7, fields=fields)
     assert tuple(ra.records) == fields

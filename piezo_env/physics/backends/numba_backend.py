@@ -15,9 +15,12 @@ here unchanged and the on-disk cache of the kernel never goes stale with the law
 
 The wrapper is thin (the single env calls ``run`` with one motor and two steps): the
 tables' arrays are prepared once per :class:`~piezo_env.physics.kernel.MotorTables`, and
-each call allocates only its outputs. Every kernel is compiled with ``cache=True``: the
-first use in a fresh environment compiles for some seconds, later processes load the
-machine code from ``__pycache__``.
+each call allocates only its outputs. Batches under :data:`PARALLEL_MIN_MOTORS` motors run
+on the calling thread. Every kernel is compiled with ``cache=True``: the first use in a
+fresh environment compiles for some seconds (the serial and the parallel kernel ~10 s
+each), later processes load the machine code from ``__pycache__`` (``NUMBA_CACHE_DIR``
+moves it). Inputs of another dtype, layout or writability (a read-only or strided view)
+compile one more specialisation: ``run`` makes volts contiguous, the rest is taken as is.
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ _PARALLEL_LOCK = threading.Lock()
 # enter parallel code at once: parallel runs from several threads take turns
 
 _FIELDS = StepOutputs._fields
+_FIELD_INDEX = {k: i for i, k in enumerate(_FIELDS)}
 _FIELD_SIZE = {"rod_x": 1, "rod_v": 1, "tip": 2 * N_LEGS, "tip_velocity": N_LEGS,
                "normal": N_LEGS, "friction": N_LEGS, "slip": N_LEGS, "charge": N_ELECTRODES,
                "current": N_ELECTRODES, "electrical_power": 1, "mechanical_power": 1,
@@ -617,12 +621,11 @@ def run(
                        power[0], power[1], power[2], power[3])
     records = {}
     if n_rec:
-        for fi, name in enumerate(_FIELDS):
-            off = rec_off[fi, 0]
-            if off >= 0:
-                n = _FIELD_SIZE[name]
-                records[name] = rec[off:off + n_rec * m * n].reshape(
-                    (n_rec, m) + _FIELD_SHAPE[name])
+        for name in names:  # in the order asked for, as the numpy backend
+            off = rec_off[_FIELD_INDEX[name], 0]
+            n = _FIELD_SIZE[name]
+            records[name] = rec[off:off + n_rec * m * n].reshape(
+                (n_rec, m) + _FIELD_SHAPE[name])
     return RunResult(new_state, last, energy, records)
 
 
