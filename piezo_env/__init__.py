@@ -4,7 +4,11 @@ Importing the package registers the Gymnasium ids (nothing heavier is imported):
 
 * ``PiezoLegs-v0``: channel-voltage actions every 25 us, 0.02 s episodes (800 steps);
 * ``PiezoLegsWaveform-v0``: one drive cycle (frequency + 16-sample table) per step,
-  0.04 s episodes (at most 100 cycles).
+  0.04 s episodes (at most 100 cycles);
+* ``PiezoLegsPosition-v0``: task 'position' (move by a drawn target and hold it), one
+  microstep rate (Delta table) per 100 us, 1.22 nm encoder, 0.08 s episodes (800 steps);
+* ``PiezoLegsSpeed-v0``: task 'tracking' (follow a speed reference of steps and ramps
+  while the weight steps), same drive and encoder, 0.1 s episodes (1000 steps).
 
 ``gym.make("piezo_env:PiezoLegs-v0")`` works in a fresh process, and
 ``gym.make_vec("PiezoLegs-v0", num_envs=N)`` returns the native batched
@@ -18,7 +22,8 @@ The ids are registered without ``max_episode_steps``: the env truncates by its o
 ``reward_threshold`` is the return of a default episode at a mean speed of
 :data:`THRESHOLD_SPEED_MM_S` along the task direction (the reward of a step is the rod
 speed over it in mm/s): 800 steps x 5 = 4000, and 100 cycles (0.04 s at the 2500 Hz cap)
-x 5 = 500 for the waveform id.
+x 5 = 500 for the waveform id. The position and tracking ids have no reward threshold
+(None); their metrics are in the step info (docs/tasks.md).
 """
 
 from __future__ import annotations
@@ -43,8 +48,24 @@ ENV_IDS = {
         "steps": round(0.04 * 2500.0),  # episode_duration x max_frequency: 100 cycles
         "kwargs": {"action_mode": "waveform", "episode_duration": 0.04},
     },
+    "PiezoLegsPosition-v0": {
+        "steps": round(0.08 / 1e-4),  # 800 control periods of 100 us
+        "reward_threshold": None,
+        "kwargs": {"task": "position", "action_mode": "microstep", "microstep_table": "delta",
+                   "control_period": 1e-4, "encoder_resolution": 1.22e-9,
+                   "episode_duration": 0.08},
+    },
+    "PiezoLegsSpeed-v0": {
+        "steps": round(0.1 / 1e-4),  # 1000 control periods of 100 us: 4 segments of 25 ms
+        "reward_threshold": None,
+        "kwargs": {"task": "tracking", "action_mode": "microstep", "microstep_table": "delta",
+                   "control_period": 1e-4, "encoder_resolution": 1.22e-9,
+                   "episode_duration": 0.1},
+    },
 }
-"""Registered ids: their kwargs and the episode's steps behind the reward threshold."""
+"""Registered ids: their kwargs, the episode's steps and the reward threshold (the return
+at :data:`THRESHOLD_SPEED_MM_S` over those steps unless ``reward_threshold`` is given;
+None: no threshold)."""
 
 _LAZY = {
     "PiezoLegsEnv": "piezo_env.env",
@@ -66,7 +87,8 @@ def _register() -> None:
                 id=env_id,
                 entry_point="piezo_env.env:PiezoLegsEnv",
                 vector_entry_point="piezo_env.vector_env:PiezoLegsVectorEnv",
-                reward_threshold=episode_return(THRESHOLD_SPEED_MM_S, spec["steps"]),
+                reward_threshold=spec["reward_threshold"] if "reward_threshold" in spec
+                else episode_return(THRESHOLD_SPEED_MM_S, spec["steps"]),
                 kwargs=dict(spec["kwargs"]),
             )
 

@@ -7,11 +7,15 @@ one module with a :class:`~piezo_env.tasks.base.Task` subclass plus one line her
 from __future__ import annotations
 
 from .base import LOAD_MAX, ObsField, Task
+from .position import PositionTask
 from .speed import SpeedTask
+from .tracking import TrackingTask
 
-__all__ = ["TASKS", "LOAD_MAX", "ObsField", "Task", "SpeedTask", "make_task"]
+__all__ = ["TASKS", "LOAD_MAX", "ObsField", "Task", "SpeedTask", "PositionTask", "TrackingTask",
+           "make_task"]
 
-TASKS: dict[str, type[Task]] = {"speed": SpeedTask}
+TASKS: dict[str, type[Task]] = {"speed": SpeedTask, "position": PositionTask,
+                                 "tracking": TrackingTask}
 """Task name -> class."""
 
 

@@ -1,0 +1,283 @@
+"""The position task (PiezoLegsPosition-v0): target draws, move metrics, reward, front-ends."""
+
+from __future__ import annotations
+
+import math
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from scipy import stats
+
+import piezo_env
+from piezo_env.env import PiezoLegsEnv
+from piezo_env.tasks import TASKS, PositionTask
+from piezo_env.tasks.position import MoveMetrics, PositionOptions, draw_target
+
+ID = "PiezoLegsPosition-v0"
+SHORT = 3e-3  # 30 control periods of 100 us: enough for the front-end comparisons
+
+
+def test_registered_with_the_microstep_drive_and_encoder():
+    assert TASKS["position"] is PositionTask
+    kw = piezo_env.ENV_IDS[ID]["kwargs"]
+    assert kw == {"task": "position", "action_mode": "microstep", "microstep_table": "delta",
+                  "control_period": 1e-4, "encoder_resolution": 1.22e-9,
+                  "episode_duration": 0.08}
+    spec = gym.spec(ID)
+    assert spec.max_episode_steps is None and spec.reward_threshold is None
+    env = gym.make(ID)
+    assert env.action_space.shape == (1,)
+    assert env.unwrapped.observation_names == ("position_error_um", "velocity_mm_s",
+                                               "prev_action")
+    assert env.unwrapped.core.episode_steps == 800
+    with_load = gym.make(ID, observe_load=True)
+    assert with_load.unwrapped.observation_names[-1] == "load_n"
+
+
+def test_target_draw_is_log_uniform_with_both_signs():
+    """20000 draws from the default bounds [1e-6, 2e-4] m. Expected: every |d| within the
+    bounds; log|d| uniform on [ln 1e-6, ln 2e-4] (Kolmogorov-Smirnov p > 1e-3: a false
+    alarm once in a thousand seeds, and this seed is fixed); the positive fraction 1/2
+    within 4 binomial standard deviations (4 x 0.5 / sqrt(20000) = 0.014)."""
+    lo, hi = 1e-6, 2e-4
+    rng = np.random.default_rng(0)
+    d = np.array([draw_target(rng, lo, hi) for _ in range(20000)])
+    m = np.abs(d)
+    assert m.min() >= lo and m.max() <= hi
+    u = (np.log(m) - math.log(lo)) / (math.log(hi) - math.log(lo))
+    assert stats.kstest(u, "uniform").pvalue > 1e-3
+    assert abs(np.mean(d > 0) - 0.5) < 4 * 0.5 / math.sqrt(d.size)
+    # reproducible: the same generator state gives the same draws
+    rng2 = np.random.default_rng(0)
+    assert [draw_target(rng2, lo, hi) for _ in range(5)] == d[:5].tolist()
+
+
+def test_env_draws_are_reproducible_with_the_seed():
+    env = gym.make(ID)
+    t1 = env.reset(seed=11)[1]["target_m"]
+    t2 = env.reset(seed=11)[1]["target_m"]
+    t3 = env.reset(seed=12)[1]["target_m"]
+    assert t1 == t2 != t3
+    assert 1e-6 <= abs(t1) <= 2e-4
+    obs, _ = env.reset(seed=11)
+    assert obs[0] == pytest.approx(t1 * 1e6, rel=1e-6)  # error = target - reading (0)
+
+
+def test_fixed_target_and_load_for_evaluation():
+    env = gym.make(ID, task_options={"target": -5e-5}, episode_duration=SHORT)
+    for seed in range(3):
+        _, info = env.reset(seed=seed, options={"load": 4.0})
+        assert info["target_m"] == -5e-5 and info["load_n"] == 4.0
+
+
+@pytest.mark.parametrize("options,field", [
+    ({"target_min": 0.0}, "target_min"),
+    ({"target_min": 1e-5, "target_max": 1e-6}, "target_max"),
+    ({"tolerance": -1e-9}, "tolerance"),
+    ({"tolerance": float("nan")}, "tolerance"),
+    ({"target": 2.0}, "target"),
+    ({"target": True}, "target"),
+    ({"error_weight": -1.0}, "error_weight"),
+    ({"tolerance_bonus": "1"}, "tolerance_bonus"),
+    ({"no_such": 1}, "no_such"),
+])
+def test_bad_options_raise_naming_the_field(options, field):
+    with pytest.raises(ValueError, match=field):
+        gym.make(ID, task_options=options)
+
+
+def test_targets_beyond_the_travel_are_rejected():
+    with pytest.raises(ValueError, match="travel"):
+        gym.make(ID, travel=1e-4)  # target_max 2e-4 m
+    with pytest.raises(ValueError, match="travel"):
+        gym.make(ID, task_options={"target": -0.02})
+
+
+def test_options_dataclass_documents_its_defaults():
+    o = PositionOptions()
+    assert (o.target_min, o.target_max, o.tolerance, o.target) == (1e-6, 2e-4, 1e-8, None)
+
+
+# --- the metrics against closed forms, on made-up error trajectories ---
+TOL = 1e-8
+T = 1e-4
+#            0      1      2     3     4      5     6     7     8      9
+ERRORS = [5e-7, -3e-8, 2e-8, 5e-9, -4e-9, 3e-9, 2e-8, 6e-9, -2e-9, 1e-9]
+
+
+def feed(target, errors, energy=0.0):
+    m = MoveMetrics(1, TOL)
+    m.reset(np.array([0]), [target])
+    out = []
+    for k, e in enumerate(errors):
+        m.update(np.array([(k + 1) * T]), np.array([e]), energy)
+        out.append((m.settle_time[0], m.overshoot[0], m.final_error[0], m.hold_rms[0],
+                    m.energy[0]))
+    return out
+
+
+def test_metrics_of_a_made_up_move():
+    """Positive target; the error enters the band at sample 3, leaves at 6, re-enters at 7
+    and stays. By hand: settle time = t_7 = 8 T; hold RMS = sqrt((6^2 + 2^2 + 1^2)/3) nm;
+    overshoot = the largest -e (x past the target) = 3e-8 m; final error |e_9| = 1e-9 m;
+    energy 10 x 2e-3 J. Compared to 1e-12 relative (float rounding only)."""
+    out = feed(1e-6, ERRORS, 2e-3)
+    settle, over, final, hold, energy = out[-1]
+    assert settle == pytest.approx(8 * T, rel=1e-12)
+    assert hold == pytest.approx(math.sqrt((36 + 4 + 1) / 3) * 1e-9, rel=1e-12)
+    assert over == pytest.approx(3e-8, rel=1e-12)
+    assert final == 1e-9
+    assert energy == pytest.approx(20e-3, rel=1e-12)
+    # values so far: settled from sample 3 up to 5, then not settled at 6
+    assert out[5][0] == pytest.approx(4 * T, rel=1e-12)
+    assert out[5][3] == pytest.approx(math.sqrt((25 + 16 + 9) / 3) * 1e-9, rel=1e-12)
+    assert out[6][0] == math.inf and out[6][3] == math.inf
+    assert out[0][1] == 0.0 and out[0][0] == math.inf  # short of the target: no overshoot
+
+
+def test_overshoot_follows_the_move_direction():
+    """Negative target: past the target means x < target, i.e. e > 0. By hand from ERRORS:
+    the largest positive e is 5e-7 m (sample 0); the settle time and hold RMS do not
+    depend on the sign. A zero target counts any excursion: max |e| = 5e-7 m."""
+    settle, over, _, hold, _ = feed(-1e-6, ERRORS)[-1]
+    assert over == pytest.approx(5e-7, rel=1e-12)
+    assert settle == pytest.approx(8 * T, rel=1e-12)
+    assert hold == pytest.approx(math.sqrt(41 / 3) * 1e-9, rel=1e-12)
+    assert feed(0.0, ERRORS)[-1][1] == pytest.approx(5e-7, rel=1e-12)
+
+
+def test_never_settled_and_settled_at_the_end():
+    out = feed(1e-6, [5e-7, 2e-7, 1e-7])
+    assert out[-1][0] == math.inf and out[-1][3] == math.inf
+    out = feed(1e-6, [5e-7, 2e-7, 1e-9])
+    assert out[-1][0] == pytest.approx(3 * T) and out[-1][3] == pytest.approx(1e-9)
+
+
+# --- the env ---
+def test_reward_parts_and_metrics_in_the_info():
+    """reward = the sum of its parts exactly; reward_error = -log10(1 + |e| / tol) with e
+    the info's error (the rod's true displacement: error_m = target - rod_x to 1e-15 m);
+    the bonus only inside the tolerance; energy_weight per mJ of the cumulative energy's
+    increment."""
+    env = gym.make(ID, energy_weight=0.5, load=1.0, task_options={"target": 3e-6})
+    env.reset(seed=0)
+    core = env.unwrapped.core
+    rng = np.random.default_rng(1)
+    energy = 0.0
+    for _ in range(40):
+        _, r, _, _, info = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
+        parts = (info["reward_error"], info["reward_bonus"], info["reward_energy"],
+                 info["reward_clip"])
+        assert r == sum(parts)
+        assert info["error_m"] == pytest.approx(3e-6 - core.state.rod_x[0], abs=1e-15)
+        assert info["reward_error"] == pytest.approx(
+            -math.log10(1.0 + abs(info["error_m"]) / 1e-8), rel=1e-12)
+        assert info["reward_bonus"] == (1.0 if abs(info["error_m"]) <= 1e-8 else 0.0)
+        de = info["electrical_energy_j"] - energy
+        energy = info["electrical_energy_j"]
+        assert info["reward_energy"] == pytest.approx(-0.5 * de * 1e3, rel=1e-9, abs=1e-15)
+        assert info["target_m"] == 3e-6 and info["load_n"] == 1.0
+        assert set(PositionTask.step_info_keys) <= set(info)
+
+
+def test_observation_is_error_velocity_and_previous_action():
+    """Observation = ((target - encoder reading) [um], reading difference / period [mm/s],
+    previous action), from the core's encoder reading (1.22 nm counts), to float32."""
+    env = gym.make(ID, load=0.0, task_options={"target": 1e-5})
+    env.reset(seed=0)
+    core = env.unwrapped.core
+    prev = core.x_meas[0]
+    for a in (0.8, 0.8, -0.5):
+        obs, *_ = env.step(np.array([a], np.float32))
+        x = core.x_meas[0]
+        assert x == core.counts[0] * 1.22e-9
+        np.testing.assert_allclose(obs, [(1e-5 - x) * 1e6, (x - prev) / 1e-4 * 1e3, a],
+                                   rtol=1e-6)
+        prev = x
+
+
+def test_zero_action_holds_the_table_still():
+    """Action 0 commands microstep rate 0: the table position stays 0 and the driver
+    outputs stay at the table's voltages there (0, 0, 12, 12 V on the Delta at phase 0),
+    step after step. Unloaded the rod then stays put to within one encoder count."""
+    env = gym.make(ID, load=0.0, episode_duration=SHORT)
+    env.reset(seed=0)
+    core = env.unwrapped.core
+    for _ in range(20):
+        env.step(np.zeros(1, np.float32))
+        assert core.rate[0] == 0.0 and core.table_position[0] == 0.0
+        np.testing.assert_array_equal(core.u[0], [0.0, 0.0, 12.0, 12.0])
+    assert abs(core.state.rod_x[0]) < 1.22e-9 and core.counts[0] == 0
+
+
+def test_check_env():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make(ID).unwrapped, skip_render_check=True)
+
+
+def trajectory_single(seed, actions, **kw):
+    env = PiezoLegsEnv(**{**piezo_env.ENV_IDS[ID]["kwargs"], **kw})
+    obs, info = env.reset(seed=seed)
+    rows = [np.concatenate([obs, [info["target_m"]]])]
+    for a in actions:
+        obs, r, te, tr, info = env.step(a)
+        rows.append(np.concatenate([obs, [r, te, tr, info["overshoot_m"],
+                                          info["electrical_energy_j"]]]))
+        if te or tr:
+            break
+    return rows
+
+
+def test_single_vector_and_sb3_give_the_same_trajectories():
+    """Sub-env i of the native vector env and of the SB3 VecEnv (seed s) follow the single
+    env seeded s + i: observations, rewards, flags and metrics bit for bit (one core under
+    every front-end); the cumulative energy to 1e-12 relative (summation order)."""
+    from piezo_env.sb3 import make_sb3_vec_env
+
+    steps = round(SHORT / 1e-4)
+    acts = np.random.default_rng(2).uniform(-1, 1, (steps, 2, 1)).astype(np.float32)
+    single = [trajectory_single(5 + i, acts[:, i], episode_duration=SHORT) for i in range(2)]
+    vec = gym.make_vec(ID, num_envs=2, episode_duration=SHORT)
+    obs, info = vec.reset(seed=5)
+    sb = make_sb3_vec_env(2, seed=5, **{**piezo_env.ENV_IDS[ID]["kwargs"],
+                                        "episode_duration": SHORT})
+    sobs = sb.reset()
+    np.testing.assert_array_equal(obs, sobs)
+    for i in range(2):
+        np.testing.assert_array_equal(np.concatenate([obs[i], [info["target_m"][i]]]),
+                                      single[i][0])
+        assert sb.reset_infos[i]["target_m"] == info["target_m"][i]
+    for k in range(steps):
+        obs, r, te, tr, info = vec.step(acts[k])
+        sb.step_async(acts[k])
+        sobs, sr, sdone, sinfos = sb.step_wait()
+        for i in range(2):
+            row = np.concatenate([obs[i], [r[i], te[i], tr[i], info["overshoot_m"][i],
+                                           info["electrical_energy_j"][i]]])
+            np.testing.assert_array_equal(row[:-1], single[i][k + 1][:-1])
+            # the backend sums the energy in a batch-size dependent order: last-bit only
+            assert row[-1] == pytest.approx(single[i][k + 1][-1], rel=1e-12)
+            assert np.float32(r[i]) == sr[i]
+            assert sinfos[i]["overshoot_m"] == info["overshoot_m"][i]
+            last = sinfos[i].get("terminal_observation", sobs[i])
+            np.testing.assert_array_equal(last, obs[i])
+    assert tr.all() and sdone.all()  # the episode ends after SHORT in every front-end
+
+
+def test_pickle_keeps_the_episode():
+    env = PiezoLegsEnv(**piezo_env.ENV_IDS[ID]["kwargs"])
+    env.reset(seed=3)
+    for _ in range(5):
+        env.step(np.array([0.9], np.float32))
+    clone = pickle.loads(pickle.dumps(env))
+    a = np.array([-0.4], np.float32)
+    o1, r1, _, _, i1 = env.step(a)
+    o2, r2, _, _, i2 = clone.step(a)
+    np.testing.assert_array_equal(o1, o2)
+    assert r1 == r2 and i1["target_m"] == i2["target_m"]
+    assert i1["overshoot_m"] == i2["overshoot_m"]
