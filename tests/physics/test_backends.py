@@ -9,6 +9,8 @@ thread count or the batch size (bit for bit).
 from __future__ import annotations
 
 import math
+import multiprocessing
+import os
 
 import gymnasium as gym
 import numpy as np
@@ -275,3 +277,18 @@ def test_env_agrees_across_backends(kwargs):
         assert set(ra[4]) == set(rb[4])
         for k in rb[4]:
             _close(k, np.asarray(ra[4][k], float), np.asarray(rb[4][k], float))
+
+
+def _rod_after_100_steps(_=None):
+    tables, st, volts, cond, rate = _case("slip", 32, 100, seed=4)
+    return NB.run(tables, st, volts, cond, rate).state.rod_x
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork")
+def test_forked_child_after_parallel_run():
+    """A child forked after the parent ran the parallel kernel (GNU OpenMP cannot run
+    parallel code there) gets the same results on the serial kernel."""
+    want = _rod_after_100_steps()  # 32 motors: the parallel kernel
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        got = pool.map(_rod_after_100_steps, [0])[0]
+    np.testing.assert_array_equal(got, want)

@@ -25,6 +25,7 @@ compile one more specialisation: ``run`` makes volts contiguous, the rest is tak
 
 from __future__ import annotations
 
+import os
 import threading
 
 import numba as nb
@@ -52,8 +53,19 @@ PARALLEL_MIN_MOTORS = 16
 pool's start-up cost (the arithmetic is the same either way)."""
 
 _PARALLEL_LOCK = threading.Lock()
-# numba's default ('workqueue') threading layer aborts the process when two Python threads
-# enter parallel code at once: parallel runs from several threads take turns
+# numba's 'workqueue' threading layer aborts the process when two Python threads enter
+# parallel code at once: parallel runs from several threads take turns
+_PARALLEL = {"used": False, "ok": True}
+
+
+def _after_fork_in_child():
+    # GNU OpenMP (numba's 'omp' layer) cannot run parallel code in a child forked after
+    # the parent did: such a child runs every batch on the serial kernel (same results)
+    if _PARALLEL["used"]:
+        _PARALLEL["ok"] = False
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
 
 _FIELDS = StepOutputs._fields
 _FIELD_INDEX = {k: i for i, k in enumerate(_FIELDS)}
@@ -611,10 +623,11 @@ def run(
             state.friction_z, state.slip, state.charge, state.forces, state.damping_power,
             legs, x, v, fz, slip, charge, forces, pdamp, tip, current, per_leg, power, energy,
             rec, rec_off, int(record_every))
-    if m < PARALLEL_MIN_MOTORS:
+    if m < PARALLEL_MIN_MOTORS or not _PARALLEL["ok"]:
         _run_serial(*args)
     else:
         with _PARALLEL_LOCK:
+            _PARALLEL["used"] = True
             _run_parallel(*args)
     new_state = MotorState(legs, x, v, fz, slip, charge, forces, pdamp)
     last = StepOutputs(x, v, tip, per_leg[0], per_leg[1], per_leg[2], slip, charge, current,
