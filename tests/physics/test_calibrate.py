@@ -10,8 +10,12 @@ import numpy as np
 import pytest
 
 from piezo_env.calibrate import FITTED, PAPER_DATA, fit, model_speeds
-from piezo_env.physics.params import calibrated_params, calibration_record, params_from_record
-from piezo_env.physics.params import TABLE1
+from piezo_env.physics.params import (
+    TABLE1,
+    calibrated_params,
+    calibration_record,
+    params_from_record,
+)
 
 
 @pytest.fixture(scope="module")
