@@ -50,7 +50,9 @@ def test_params_by_name():
 
 
 def test_oversized_recording_is_refused_before_any_work(monkeypatch):
-    import piezo_env.physics.simulate as sim
+    import sys
+
+    sim = sys.modules["piezo_env.physics.simulate"]
 
     def no_work(*a, **k):
         raise AssertionError("the model was built before the size check")
