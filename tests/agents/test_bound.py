@@ -148,12 +148,30 @@ def _reference_case() -> list[dict]:
     return [{**r, "drive": r["drive"].to_dict()} for r in out]
 
 
+def _assert_same(got, want, path="result"):
+    """Equal structure, equal integers and strings; floats to 1e-9 relative (the reference
+    was written with the numpy backend; the compiled one agrees to ~1e-15 per run, and the
+    optimiser's decisions are the same, so its counts must match exactly)."""
+    if isinstance(want, dict):
+        assert isinstance(got, dict) and got.keys() == want.keys(), path
+        for k in want:
+            _assert_same(got[k], want[k], f"{path}.{k}")
+    elif isinstance(want, list):
+        assert isinstance(got, list) and len(got) == len(want), path
+        for i, (g, w) in enumerate(zip(got, want, strict=True)):
+            _assert_same(g, w, f"{path}[{i}]")
+    elif isinstance(want, float):
+        assert got == pytest.approx(want, rel=1e-9, abs=1e-300), path
+    else:
+        assert got == want, path
+
+
 def test_optimiser_reproduces_the_reference():
-    """The shared DE + Nelder-Mead job gives the pre-refactoring optimiser's results
-    exactly: the same random draws, scipy calls and options."""
+    """The shared DE + Nelder-Mead job gives the pre-refactoring optimiser's results: the
+    same random draws, scipy calls, options and evaluation counts."""
     want = json.loads(REFERENCE.read_text())
     got = json.loads(json.dumps(_reference_case()))
-    assert got == want
+    _assert_same(got, want)
 
 
 if __name__ == "__main__":

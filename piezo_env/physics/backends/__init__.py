@@ -36,7 +36,7 @@ BACKENDS: dict[str, str] = {
 }
 """Backend name -> module implementing ``step`` and ``run``."""
 
-DEFAULT_BACKEND: str = "numpy"
+DEFAULT_BACKEND: str = "numba"
 """The backend used where none is named."""
 
 
