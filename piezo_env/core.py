@@ -26,6 +26,8 @@ from .tasks import LOAD_MAX, make_task
 
 __all__ = ["PiezoLegsCore", "StepRecord"]
 
+assert np.array_equal(CHANNEL_OF_ELECTRODE, [0, 1, 2, 3, 0, 1, 2, 3])  # see step()
+
 
 class StepRecord(NamedTuple):
     """What one env step did, per motor, for the task's reward and info."""
@@ -275,8 +277,8 @@ class PiezoLegsCore:
         else:
             volts, u1, clipped = self.player.play(a, self.u)
             freq, rate, duration = None, None, self.config.control_period
-        if self.n_out == 4:  # channels feed the electrodes by the motor's wiring
-            elec = volts[..., CHANNEL_OF_ELECTRODE]
+        if self.n_out == 4:  # the wiring feeds channels 0-3 to legs 1-2, then again 3-4
+            elec = np.concatenate((volts, volts), axis=-1)
         else:
             elec = volts
         res = rollout(self.model, self.state, elec, self.cond, backend=self._backend, rate=rate)

@@ -42,6 +42,10 @@ def check_actions(actions, shape: tuple[int, ...], name: str = "action") -> np.n
     ``TypeError``: complex, bool, string (even '0.5'), object or other non-real values.
     Rejected with ``ValueError``: a wrong shape, NaN or inf.
     """
+    if type(actions) is np.ndarray and actions.dtype.kind == "f" \
+            and actions.shape == shape and np.isfinite(actions).all():  # the common case
+        a = actions.astype(np.float64)
+        return np.minimum(np.maximum(a, -1.0, out=a), 1.0, out=a)
     try:
         a = np.asarray(actions)
     except (TypeError, ValueError) as e:  # ragged nested lists

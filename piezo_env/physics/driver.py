@@ -147,7 +147,8 @@ class RampPlayer:
         substep boundaries (substeps + 1, M, C) [V], outputs at the end (M, C), volts cut
         off by the slew limit (M,))."""
         target = action_to_voltage(a, self.limits)
-        dv = np.clip(target - u0, -self.max_dv, self.max_dv)
+        step = self.max_dv
+        dv = np.minimum(np.maximum(target - u0, -step), step)  # np.clip, with less overhead
         clipped = np.abs(target - u0 - dv).sum(axis=1)
         n = self.substeps
         volts = np.empty((n + 1, *u0.shape))

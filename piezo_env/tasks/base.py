@@ -104,7 +104,8 @@ class Task(ABC):
             else:
                 obs[:, j:j + f.size] = f.read(core)
             j += f.size
-        return np.clip(obs, self._lo, self._hi, out=obs)
+        np.maximum(obs, self._lo, out=obs)  # np.clip to the bounds, with less overhead
+        return np.minimum(obs, self._hi, out=obs)
 
     @classmethod
     def make_options(cls, options: dict | None):
