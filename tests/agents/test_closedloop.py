@@ -254,6 +254,14 @@ def test_batched_evaluation_returns_the_metrics_of_every_case():
                      cases[:1], env_kwargs={"episode_duration": 0.002})
     assert zero.rows[0]["final_error_m"] == pytest.approx(1e-6, rel=1e-3)
 
+    class Model:  # an SB3-style model: predict(obs, deterministic=True) -> (actions, state)
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.zeros((obs.shape[0], 1), np.float32), None
+
+    same = run_cases(Model(), "PiezoLegsPosition-v0", cases[:1],
+                     env_kwargs={"episode_duration": 0.002})
+    assert same.rows == zero.rows
+
 
 def test_batched_tracking_evaluation():
     cases = [TrackCase((1e-3, -1e-3), (False, True), 0.0, ((0.5, 2.0),), "x"),
