@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from ..config import PiezoLegsConfig
     from ..core import PiezoLegsCore, StepRecord
 
-__all__ = ["ObsField", "Task", "NoOptions", "LOAD_MAX"]
+__all__ = ["ObsField", "Task", "NoOptions", "LOAD_MAX", "prev_action_field", "load_field"]
 
 LOAD_MAX = 50.0
 """Upper bound of any hanging weight [N] (far beyond the motor's ~8 N stall)."""
@@ -49,6 +49,25 @@ class ObsField(NamedTuple):
         if self.size == 1:
             return (self.name,)
         return self.names or tuple(f"{self.name}_{k}" for k in range(self.size))
+
+
+def _read_prev_action(core) -> np.ndarray:
+    a = core.prev_action
+    return a[:, 0] if a.shape[1] == 1 else a  # a block of one entry reads (N,)
+
+
+def _read_load(core) -> np.ndarray:
+    return core.cond.load
+
+
+def prev_action_field(action_dim: int) -> ObsField:
+    """The previous action (after reset: the action of rest), ``action_dim`` entries."""
+    return ObsField("prev_action", "-", -1.0, 1.0, _read_prev_action, action_dim)
+
+
+def load_field() -> ObsField:
+    """The hanging weight L0 [N] (``observe_load``)."""
+    return ObsField("load_n", "N", 0.0, LOAD_MAX, _read_load)
 
 
 @dataclass(frozen=True)
@@ -140,6 +159,12 @@ class Task(ABC):
     def on_step(self, core: PiezoLegsCore, rec: StepRecord) -> None:
         """Update the task's own state after the physics of a step (before the reward)."""
         return None
+
+    def driver_penalties(self, rec: StepRecord) -> tuple[np.ndarray, np.ndarray]:
+        """(reward_energy, reward_clip) (N,): -energy_weight per mJ drawn over the step and
+        -clip_weight per volt the driver limits cut off (the config's weights)."""
+        c = self.config
+        return -c.energy_weight * (rec.energy * 1e3), -c.clip_weight * rec.clipped
 
     @abstractmethod
     def reward(self, core: PiezoLegsCore, rec: StepRecord) -> tuple[np.ndarray, dict]:

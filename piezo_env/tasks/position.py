@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import LOAD_MAX, ObsField, Task
+from .base import ObsField, Task, load_field, prev_action_field
 from .speed import OBS_POSITION_RANGE, OBS_VELOCITY_RANGE
 
 __all__ = ["PositionTask", "PositionOptions", "MoveMetrics", "draw_target", "check_number"]
@@ -156,15 +156,6 @@ def _velocity(k):
     return k.v_meas * 1e3
 
 
-def _prev_action(k):
-    a = k.prev_action
-    return a[:, 0] if a.shape[1] == 1 else a  # a block of one entry reads (N,)
-
-
-def _load(k):
-    return k.cond.load
-
-
 class PositionTask(Task):
     """Move by a target displacement (drawn per episode) and hold it within the tolerance."""
 
@@ -189,10 +180,10 @@ class PositionTask(Task):
         spec = [
             ObsField("position_error_um", "um", -x, x, _error_um),
             ObsField("velocity_mm_s", "mm/s", -v, v, _velocity),
-            ObsField("prev_action", "-", -1.0, 1.0, _prev_action, c.action_dim),
+            prev_action_field(c.action_dim),
         ]
         if c.observe_load:
-            spec.append(ObsField("load_n", "N", 0.0, LOAD_MAX, _load))
+            spec.append(load_field())
         return tuple(spec)
 
     # --- episode ---
@@ -229,8 +220,7 @@ class PositionTask(Task):
         err = np.abs(self.state(core).error)
         r_error = -o.error_weight * np.log10(1.0 + err / o.tolerance)
         r_bonus = np.where(err <= o.tolerance, o.tolerance_bonus, 0.0)
-        r_energy = -c.energy_weight * (rec.energy * 1e3)
-        r_clip = -c.clip_weight * rec.clipped
+        r_energy, r_clip = self.driver_penalties(rec)
         return r_error + r_bonus + r_energy + r_clip, {
             "reward_error": r_error, "reward_bonus": r_bonus, "reward_energy": r_energy,
             "reward_clip": r_clip}

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import LOAD_MAX, ObsField, Task
+from .base import ObsField, Task, load_field, prev_action_field
 
 __all__ = ["SpeedTask", "OBS_VELOCITY_RANGE", "OBS_POSITION_RANGE", "OBS_TIP_RANGE",
            "OBS_FORCE_RANGE"]
@@ -32,10 +32,6 @@ def _velocity(k):
 
 def _displacement(k):
     return k.x_meas * 1e6
-
-
-def _prev_action(k):
-    return k.prev_action
 
 
 def _clock_sin(k):
@@ -62,10 +58,6 @@ def _friction(k):
     return k.friction
 
 
-def _load(k):
-    return k.cond.load
-
-
 class SpeedTask(Task):
     """Top speed, lifting (``direction='lift'``) or lowering the weight."""
 
@@ -86,7 +78,7 @@ class SpeedTask(Task):
         spec = [
             ObsField("rod_velocity_mm_s", "mm/s", -v, v, _velocity),
             ObsField("rod_displacement_um", "um", -x, x, _displacement),
-            ObsField("prev_action", "-", -1.0, 1.0, _prev_action, c.action_dim),
+            prev_action_field(c.action_dim),
             ObsField("clock_sin", "-", -1.0, 1.0, _clock_sin),
             ObsField("clock_cos", "-", -1.0, 1.0, _clock_cos),
         ]
@@ -102,7 +94,7 @@ class SpeedTask(Task):
                          tuple(f"friction_force_n_leg{j}" for j in legs)),
             ]
         if c.observe_load:
-            spec.append(ObsField("load_n", "N", 0.0, LOAD_MAX, _load))
+            spec.append(load_field())
         return tuple(spec)
 
     def reset_load(self, rng: np.random.Generator) -> float:
@@ -112,8 +104,7 @@ class SpeedTask(Task):
     def reward(self, core, rec) -> tuple[np.ndarray, dict]:
         c = self.config
         r_speed = self.sign * rec.rod_speed * 1e3
-        r_energy = -c.energy_weight * (rec.energy * 1e3)
-        r_clip = -c.clip_weight * rec.clipped
+        r_energy, r_clip = self.driver_penalties(rec)
         return r_speed + r_energy + r_clip, {"reward_speed": r_speed,
                                               "reward_energy": r_energy,
                                               "reward_clip": r_clip}

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import LOAD_MAX, ObsField, Task
+from .base import ObsField, Task, load_field, prev_action_field
 from .position import check_number
 from .speed import OBS_VELOCITY_RANGE
 
@@ -235,15 +235,6 @@ def _estimate(k):
     return _state(k).estimate * 1e3
 
 
-def _prev_action(k):
-    a = k.prev_action
-    return a[:, 0] if a.shape[1] == 1 else a  # a block of one entry reads (N,)
-
-
-def _load(k):
-    return k.cond.load
-
-
 class TrackingTask(Task):
     """Follow a speed reference of steps and ramps while the hanging weight steps."""
 
@@ -269,10 +260,10 @@ class TrackingTask(Task):
             ObsField("speed_error_mm_s", "mm/s", -v, v, _error),
             ObsField("reference_mm_s", "mm/s", -v, v, _reference),
             ObsField("speed_estimate_mm_s", "mm/s", -v, v, _estimate),
-            ObsField("prev_action", "-", -1.0, 1.0, _prev_action, c.action_dim),
+            prev_action_field(c.action_dim),
         ]
         if c.observe_load:
-            spec.append(ObsField("load_n", "N", 0.0, LOAD_MAX, _load))
+            spec.append(load_field())
         return tuple(spec)
 
     def state(self, core) -> TrackingState:
@@ -338,8 +329,7 @@ class TrackingTask(Task):
         st = self.state(core)
         rel = np.abs(st.reference - st.estimate) / (np.abs(st.reference) + o.speed_min)
         r_error = -o.error_weight * np.log1p(rel)
-        r_energy = -c.energy_weight * (rec.energy * 1e3)
-        r_clip = -c.clip_weight * rec.clipped
+        r_energy, r_clip = self.driver_penalties(rec)
         return r_error + r_energy + r_clip, {"reward_error": r_error,
                                               "reward_energy": r_energy,
                                               "reward_clip": r_clip}
