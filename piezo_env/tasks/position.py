@@ -216,7 +216,7 @@ class PositionTask(Task):
         st.update(core.t, st.target - core.state.rod_x, rec.energy)
 
     def reward(self, core, rec) -> tuple[np.ndarray, dict]:
-        c, o = self.config, self.options
+        o = self.options
         err = np.abs(self.state(core).error)
         r_error = -o.error_weight * np.log10(1.0 + err / o.tolerance)
         r_bonus = np.where(err <= o.tolerance, o.tolerance_bonus, 0.0)

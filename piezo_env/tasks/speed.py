@@ -102,7 +102,6 @@ class SpeedTask(Task):
         return c.load if c.load is not None else rng.uniform(*c.load_range)
 
     def reward(self, core, rec) -> tuple[np.ndarray, dict]:
-        c = self.config
         r_speed = self.sign * rec.rod_speed * 1e3
         r_energy, r_clip = self.driver_penalties(rec)
         return r_speed + r_energy + r_clip, {"reward_speed": r_speed,

@@ -325,7 +325,7 @@ class TrackingTask(Task):
         st.energy = st.energy + rec.energy
 
     def reward(self, core, rec) -> tuple[np.ndarray, dict]:
-        c, o = self.config, self.options
+        o = self.options
         st = self.state(core)
         rel = np.abs(st.reference - st.estimate) / (np.abs(st.reference) + o.speed_min)
         r_error = -o.error_weight * np.log1p(rel)
