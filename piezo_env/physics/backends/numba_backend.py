@@ -4,7 +4,8 @@
 reduction across motors, so results do not depend on the thread count or the batch size),
 each motor's steps in a loop whose state stays in registers and small local arrays. The
 step is the reference's (:mod:`.numpy_backend`, physics in :mod:`piezo_env.physics.kernel`):
-the fused leg maps W and E, the sorted-prefix normal-load sharing, the exact saturated solve
+the fused leg maps W and E (the four legs at once as 4-wide vectors, over W's non-zero
+entries only: the same sums), the sorted-prefix normal-load sharing, the exact saturated solve
 of piecewise-linear friction laws, the safeguarded Newton of smooth ones, the rod, charges,
 currents and powers; results agree with it to rounding (~1e-13 relative after 10^4 steps).
 
@@ -15,12 +16,15 @@ here unchanged and the on-disk cache of the kernel never goes stale with the law
 
 The wrapper is thin (the single env calls ``run`` with one motor and two steps): the
 tables' arrays are prepared once per :class:`~piezo_env.physics.kernel.MotorTables`, and
-each call allocates only its outputs. Batches under :data:`PARALLEL_MIN_MOTORS` motors run
-on the calling thread. Every kernel is compiled with ``cache=True``: the first use in a
-fresh environment compiles for some seconds (the serial and the parallel kernel ~10 s
-each), later processes load the machine code from ``__pycache__`` (``NUMBA_CACHE_DIR``
-moves it). Inputs of another dtype, layout or writability (a read-only or strided view)
-compile one more specialisation: ``run`` makes volts contiguous, the rest is taken as is.
+each call allocates only its outputs and one scratch buffer per thread. Runs of fewer than
+:data:`PARALLEL_MIN_MOTORS` motors or :data:`PARALLEL_MIN_WORK` motor-steps run on the
+calling thread; larger ones on numba's threads, which take chunks of motors from a shared
+counter (a thread slowed by other work on its core takes fewer). Every kernel is compiled
+with ``cache=True``: the first use in a fresh environment compiles for some seconds (the
+serial and the parallel kernel ~10 s each), later processes load the machine code from
+``__pycache__`` (``NUMBA_CACHE_DIR`` moves it). Inputs of another dtype, layout or
+writability (a read-only or strided view) compile one more specialisation: ``run`` makes
+volts contiguous, the rest is taken as is.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ import numba as nb
 import numpy as np
 from llvmlite import ir
 from numba import types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 from ..kernel import (
@@ -46,11 +51,19 @@ from ..kernel import (
 )
 from . import RunResult
 
-__all__ = ["step", "run", "PARALLEL_MIN_MOTORS"]
+__all__ = ["step", "run", "PARALLEL_MIN_MOTORS", "PARALLEL_MIN_WORK"]
 
 PARALLEL_MIN_MOTORS = 16
 """Batches of at least this many motors run in parallel; smaller ones skip the thread
 pool's start-up cost (the arithmetic is the same either way)."""
+
+PARALLEL_MIN_WORK = 32768
+"""Runs of fewer motor-steps (motors x steps) than this run on the calling thread: waking
+the thread pool costs more than it saves there (up to a scheduler time slice on a busy
+machine)."""
+
+PARALLEL_CHUNK = 16
+"""Motors a thread takes from the shared counter at a time (fewer on small batches)."""
 
 _PARALLEL_LOCK = threading.Lock()
 # numba's 'workqueue' threading layer aborts the process when two Python threads enter
@@ -142,6 +155,94 @@ def _law_callbacks(law) -> tuple[int, int]:
     return ev.address, (0 if band is None else band.address)
 
 
+
+# --- the modal map, the four legs side by side ------------------------------------------
+# The leg maps run on (4,)-vectors of the four legs: X (n_in, 4) holds the map's inputs
+# [q, q', V0, V1, F0] row by row, Y (ny, 4) its outputs. Each column of W is summed over
+# its non-zero rows in ascending order: the dense product's sums term for term (the
+# skipped terms are exact zeros). The vector arithmetic is written as LLVM vector IR
+# (numba does not vectorise four-wide straight-line code); mul and add stay separate
+# (no FMA): results equal the scalar code's bit for bit.
+_VEC4 = ir.VectorType(ir.DoubleType(), 4)
+_I64 = ir.IntType(64)
+
+
+def _splat4(builder, x):
+    v = builder.insert_element(ir.Constant(_VEC4, ir.Undefined), x, ir.Constant(ir.IntType(32), 0))
+    return builder.shuffle_vector(v, ir.Constant(_VEC4, ir.Undefined),
+                                  ir.Constant(ir.VectorType(ir.IntType(32), 4), [0] * 4))
+
+
+@intrinsic
+def _map_legs(typingctx, y, x, terms, ptr, ny):
+    """Y[c] = sum of X[j] * w over the terms (j, w) of column c, in order, for c < ny.
+
+    y, x: addresses of Y (ny, 4) and X (n_in, 4); terms: address of the flat (row as
+    int64, value as float64) pairs; ptr: address of ny + 1 int64 pair indices (column c
+    has the pairs ptr[c] <= t < ptr[c + 1])."""
+    sig = types.void(y, x, terms, ptr, ny)
+
+    def codegen(context, builder, signature, args):
+        yp = builder.inttoptr(args[0], _VEC4.as_pointer())
+        xp = builder.inttoptr(args[1], _VEC4.as_pointer())
+        ti = builder.inttoptr(args[2], _I64.as_pointer())
+        tv = builder.inttoptr(args[2], ir.DoubleType().as_pointer())
+        pp = builder.inttoptr(args[3], _I64.as_pointer())
+        acc = cgutils.alloca_once(builder, _VEC4)
+        one = ir.Constant(_I64, 1)
+        with cgutils.for_range(builder, args[4]) as col:
+            c = col.index
+            t0 = builder.load(builder.gep(pp, [c]))
+            t1 = builder.load(builder.gep(pp, [builder.add(c, one)]))
+            builder.store(ir.Constant(_VEC4, [0.0] * 4), acc)
+            with cgutils.for_range_slice(builder, t0, t1, one) as (t, _):
+                tt = builder.shl(t, one)
+                j = builder.load(builder.gep(ti, [tt]))
+                w = _splat4(builder, builder.load(builder.gep(tv, [builder.add(tt, one)])))
+                xj = builder.load(builder.gep(xp, [j]), align=8)
+                builder.store(builder.fadd(builder.load(acc), builder.fmul(xj, w)), acc)
+            builder.store(builder.load(acc), builder.gep(yp, [c]), align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _add_forces(typingctx, y, f, e, ny):
+    """Y[c] += F[0] * E[0, c] + F[1] * E[1, c] for c < ny: the legs' response to their
+    end-of-step forces F (2, 4); y, f, e: addresses of Y (ny, 4), F and E (2, ny)."""
+    sig = types.void(y, f, e, ny)
+
+    def codegen(context, builder, signature, args):
+        yp = builder.inttoptr(args[0], _VEC4.as_pointer())
+        fp = builder.inttoptr(args[1], _VEC4.as_pointer())
+        ep = builder.inttoptr(args[2], ir.DoubleType().as_pointer())
+        f0 = builder.load(fp, align=8)
+        f1 = builder.load(builder.gep(fp, [ir.Constant(_I64, 1)]), align=8)
+        with cgutils.for_range(builder, args[3]) as col:
+            c = col.index
+            e0 = _splat4(builder, builder.load(builder.gep(ep, [c])))
+            e1 = _splat4(builder, builder.load(builder.gep(ep, [builder.add(c, args[3])])))
+            yc = builder.gep(yp, [c])
+            d = builder.fadd(builder.fmul(f0, e0), builder.fmul(f1, e1))
+            builder.store(builder.fadd(builder.load(yc, align=8), d), yc, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _fetch_add(typingctx, addr, n):
+    """The int64 at addr, then addr += n (atomically): hands out chunks of motors."""
+    sig = types.int64(addr, n)
+
+    def codegen(context, builder, signature, args):
+        p = builder.inttoptr(args[0], _I64.as_pointer())
+        return builder.atomic_rmw("add", p, args[1], "monotonic")
+
+    return sig, codegen
+
+
 # --- the per-motor kernel ---------------------------------------------------------------
 @nb.njit(cache=True, inline="always")
 def _sort8(bp, d, bs, ds):
@@ -159,23 +260,38 @@ def _sort8(bp, d, bs, ds):
 
 
 @nb.njit(cache=True, inline="always")
+def _stick_f(nd, o, s):
+    """f(s) of one contact from its nodes nd[o:o + 10] = (s1..s4, f1..f4, a_pl, a_el)
+    (numpy_backend.stick_friction)."""
+    if s <= nd[o]:
+        return nd[o + 4]
+    if s <= nd[o + 1]:
+        return nd[o + 4] + nd[o + 8] * (s - nd[o])
+    if s <= nd[o + 2]:
+        return nd[o + 5] + nd[o + 9] * (s - nd[o + 1])
+    if s <= nd[o + 3]:
+        return nd[o + 6] + nd[o + 8] * (s - nd[o + 2])
+    return nd[o + 7]
+
+
+@nb.njit(cache=True, inline="always")
 def _take(buf, at, n):
     return buf[at:at + n]
 
 
 @nb.njit(cache=True, inline="always")
 def _scratch_size(r2, ny, n_p, n_out):
-    # q, f, y; z, vs, a_free, ..., half (12 per leg); charges; p and law outputs; xin;
-    # six per-breakpoint arrays; the step's outputs
-    return (N_LEGS * (r2 + 2 + ny + 12) + N_ELECTRODES + (3 + n_p) + 3 + (r2 + 6)
+    # q, f, y; z, vs, a_free, ..., half (12 per leg); charges; p and law outputs (4);
+    # xin; six per-breakpoint arrays; the step's outputs
+    return (N_LEGS * (r2 + 2 + ny + 12) + N_ELECTRODES + (3 + n_p) + 4 + (r2 + 6)
             + 6 * 2 * N_LEGS + n_out)
 
 
 @nb.njit(cache=True)
-def _motor(i, W, E, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
+def _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
            legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
            o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
-           o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every):
+           o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every, buf):
     """Motor i through all steps; writes its final state, last outputs and energy.
 
     tf: the tables' floats [cap (2x2), Newton margin, damping (r), dts (G), contact step
@@ -194,7 +310,9 @@ def _motor(i, W, E, tf, ti, volts, rate, load, preload, mass, slope, mu_max, sca
     at_steps = 5 + r
     law_p = tf[at_steps + 3 * n_g:]
     n_out = N_OUT
-    ny = W.shape[2]  # 2r + 5: [q, q', a, y, y', motional charge (2)]
+    MI = MT.view(np.int64)
+    ny = MI[0]  # 2r + 5: [q, q', a, y, y', motional charge (2)]
+    n_in = MI[1]  # 2r + 6: [q, q', V0 (2), V1 (2), F0 (2)]
     n_steps = volts.shape[0] - 1
     m = rod_x.shape[0]
     n_rec = rec_off.shape[0]
@@ -202,18 +320,21 @@ def _motor(i, W, E, tf, ti, volts, rate, load, preload, mass, slope, mu_max, sca
     dt = tf[at_steps + g_rate]
     kc = tf[at_steps + n_g + g_rate]
     h = tf[at_steps + 2 * n_g + g_rate]
-    Wg = W[g_rate]
-    Eg = E[g_rate]
+    mt_at = MI[3 + g_rate]  # this rate's column pointers, then E, in the modal table
+    mt_addr = MT.ctypes.data
+    w_ptr = mt_addr + 8 * mt_at
+    w_e = mt_addr + 8 * MI[mt_at + ny + 1]
     a_i = act[i, 0, 0]
     m_i = mass[i]
     load_i = load[i]
     pre_k = preload[i] / kc
     gg = (0.5 * dt) / m_i
-    # local state and scratch: views of one buffer (one allocation per motor)
-    buf = np.empty(_scratch_size(r2, ny, law_p.shape[0], n_out))
+    # local state and scratch: views of one buffer (the caller's, reused motor after motor)
     at = 0
-    q = _take(buf, at, N_LEGS * r2).reshape((N_LEGS, r2))
-    at += N_LEGS * r2
+    Xf = _take(buf, at, n_in * N_LEGS)  # the modal map's inputs X (n_in, 4) ...
+    X = Xf.reshape((n_in, N_LEGS))
+    q = X[:r2].T  # ... of which the legs' modal state q[l] = X[:2r, l]
+    at += n_in * N_LEGS
     for l in range(N_LEGS):
         for j in range(r2):
             q[l, j] = legs[i, l, j]
@@ -223,8 +344,7 @@ def _motor(i, W, E, tf, ti, volts, rate, load, preload, mass, slope, mu_max, sca
     at += N_LEGS
     vs = _take(buf, at, N_LEGS)
     at += N_LEGS
-    f = _take(buf, at, N_LEGS * 2).reshape((N_LEGS, 2))
-    at += N_LEGS * 2
+    f = X[r2 + 4:].T  # and the contact forces f[l] = X[2r + 4:, l]
     for l in range(N_LEGS):
         z[l] = fz[i, l]
         vs[l] = slip[i, l]
@@ -243,20 +363,37 @@ def _motor(i, W, E, tf, ti, volts, rate, load, preload, mass, slope, mu_max, sca
     p[2] = scale[i, 0]
     for j in range(law_p.shape[0]):
         p[3 + j] = law_p[j]
-    lo = _take(buf, at, 3)
-    at += 3
+    lo = _take(buf, at, 4)
+    at += 4
     p_addr = p.ctypes.data
     lo_addr = lo.ctypes.data
     kb = 0.0
     mub = 0.0
+    muc = -1.0
+    s0b = -1.0
     if piecewise:
+        # band: (slope, saturation), then the stick level and the elastic-plastic
+        # stiffness (each left at -1 by laws without one; rigid contacts have none)
+        lo[2] = -1.0
+        lo[3] = -1.0
         _call_band(law_band, p_addr, lo_addr)
         kb = lo[0]
         mub = lo[1]
+        muc = lo[2]
+        s0b = lo[3]
+    stick = muc >= 0.0
+    stateful = stick and s0b >= 0.0
+    zc = muc / s0b if stateful else 0.0
+    ke = kb + s0b * dt
+    # stick solve: the four nodes (s, f) of each leg, its two slopes, 16 breakpoints
+    stk = np.empty(14 * N_LEGS if stick else 0)
     # scratch
-    xin = _take(buf, at, r2 + 6)
-    at += r2 + 6
-    y = _take(buf, at, N_LEGS * ny).reshape((N_LEGS, ny))
+    Yf = _take(buf, at, N_LEGS * ny)
+    Y = Yf.reshape((ny, N_LEGS))  # the map's outputs, legs side by side: y[l] = Y[:, l]
+    y = Y.T
+    x_addr = X.ctypes.data
+    y_addr = Y.ctypes.data
+    f_addr = x_addr + 8 * N_LEGS * (r2 + 4)
     at += N_LEGS * ny
     a_free = _take(buf, at, N_LEGS)
     at += N_LEGS
@@ -297,22 +434,14 @@ def _motor(i, W, E, tf, ti, volts, rate, load, preload, mass, slope, mu_max, sca
     for k in range(1, n_steps + 1):
         v0 = volts[k - 1, i]
         v1 = volts[k, i]
-        # legs: y = [q, q', V0, V1, F0] @ W
+        # legs: y = [q, q', V0, V1, F0] @ W (q and F0 are in X already)
         for l in range(N_LEGS):
-            for j in range(r2):
-                xin[j] = q[l, j]
-            xin[r2] = v0[2 * l] * a_i
-            xin[r2 + 1] = v0[2 * l + 1] * a_i
-            xin[r2 + 2] = v1[2 * l] * a_i
-            xin[r2 + 3] = v1[2 * l + 1] * a_i
-            xin[r2 + 4] = f[l, 0]
-            xin[r2 + 5] = f[l, 1]
-            for c in range(ny):
-                y[l, c] = xin[0] * Wg[0, c]
-            for j in range(1, r2 + 6):
-                xj = xin[j]
-                for c in range(ny):
-                    y[l, c] += xj * Wg[j, c]
+            X[r2, l] = v0[2 * l] * a_i
+            X[r2 + 1, l] = v0[2 * l + 1] * a_i
+            X[r2 + 2, l] = v1[2 * l] * a_i
+            X[r2 + 3, l] = v1[2 * l + 1] * a_i
+        _map_legs(y_addr, x_addr, mt_addr, w_ptr, ny)
+        for l in range(N_LEGS):
             a_free[l] = y[l, r2]
             w[l] = y[l, r2 + 2]
         # normal load sharing: sorted-prefix rule
@@ -341,7 +470,81 @@ def _motor(i, W, E, tf, ti, volts, rate, load, preload, mass, slope, mu_max, sca
         for l in range(1, N_LEGS):
             sf += f[l, 1]
         v_half = v - gg * (sf + load_i)
-        if piecewise:
+        if stick:
+            # exact solve with a stick level (numpy_backend._solve_stick): each leg's f(s)
+            # has four nodes, rho(v) is evaluated at the 16 breakpoints v = w - s_j
+            for l in range(N_LEGS):
+                nl = normal[l]
+                hn = h * nl
+                if stateful:
+                    zl = z[l]
+                    e_lo = (-zc - zl) / dt
+                    e_hi = (zc - zl) / dt
+                    if kb * e_hi + muc > mub:
+                        a3 = (mub - s0b * zl) / ke
+                        m3 = mub
+                    else:
+                        a3 = e_hi
+                        m3 = kb * e_hi + muc
+                    if kb * e_lo - muc < -mub:
+                        a2 = (-mub - s0b * zl) / ke
+                        m2 = -mub
+                    else:
+                        a2 = e_lo
+                        m2 = kb * e_lo - muc
+                    a_el = nl * ke / (1.0 + hn * ke)
+                else:
+                    a2 = 0.0
+                    a3 = 0.0
+                    m2 = -muc
+                    m3 = muc
+                    a_el = 1.0 / h
+                a4 = max((mub - muc) / kb, a3)
+                a1 = min((muc - mub) / kb, a2)
+                o = 10 * l
+                stk[o] = a1 - hn * mub
+                stk[o + 1] = a2 + hn * m2
+                stk[o + 2] = a3 + hn * m3
+                stk[o + 3] = a4 + hn * mub
+                stk[o + 4] = -nl * mub
+                stk[o + 5] = nl * m2
+                stk[o + 6] = nl * m3
+                stk[o + 7] = nl * mub
+                stk[o + 8] = nl * kb / (1.0 + hn * kb)
+                stk[o + 9] = a_el
+                for j in range(4):
+                    stk[10 * N_LEGS + 4 * l + j] = w[l] - stk[o + j]
+            b_lo = -np.inf
+            r_lo = 0.0
+            b_hi = np.inf
+            r_hi = 0.0
+            for jb in range(4 * N_LEGS):
+                b = stk[10 * N_LEGS + jb]
+                sf = 0.0
+                for l in range(N_LEGS):
+                    sf += _stick_f(stk, 10 * l, w[l] - b)
+                rho = b - v_half - gg * (sf - load_i)
+                if rho < 0.0:
+                    if b > b_lo:
+                        b_lo = b
+                        r_lo = rho
+                elif b < b_hi:
+                    b_hi = b
+                    r_hi = rho
+            if b_lo == -np.inf:  # beyond the outermost breakpoints: slope 1
+                v_new = b_hi - r_hi
+            elif b_hi == np.inf:
+                v_new = b_lo - r_lo
+            else:
+                v_new = b_lo - r_lo * ((b_hi - b_lo) / (r_hi - r_lo))
+            for l in range(N_LEGS):
+                sl_ = w[l] - v_new
+                fric[l] = _stick_f(stk, 10 * l, sl_)
+                if stateful:  # implicit Euler, clipped to the yield; released off contact
+                    zt = z[l] + dt * (sl_ - h * fric[l])
+                    z[l] = min(max(zt, -zc), zc) if normal[l] > 0.0 else 0.0
+                vs_lin[l] = w[l] - h * fric[l] - v_new
+        elif piecewise:
             # exact saturated solve: rho(v) piecewise linear, increasing
             for l in range(N_LEGS):
                 fmax[l] = normal[l] * mub
@@ -407,11 +610,10 @@ def _motor(i, W, E, tf, ti, volts, rate, load, preload, mass, slope, mu_max, sca
         for l in range(N_LEGS):
             f[l, 0] = -normal[l]
             f[l, 1] = -fric[l]
-            for c in range(ny):
-                y[l, c] += f[l, 0] * Eg[0, c] + f[l, 1] * Eg[1, c]
-            for j in range(r2):
-                q[l, j] = y[l, j]
             vs[l] = vs_lin[l]
+        _add_forces(y_addr, f_addr, w_e, ny)
+        for j in range(N_LEGS * r2):
+            Xf[j] = Yf[j]
         x = x + 0.5 * dt * (v + v_new)
         v = v_new
         # outputs of the step
@@ -463,7 +665,7 @@ def _motor(i, W, E, tf, ti, volts, rate, load, preload, mass, slope, mu_max, sca
         o_slip[i, l] = vs[l]
         o_forces[i, l, 0] = f[l, 0]
         o_forces[i, l, 1] = f[l, 1]
-        if not piecewise:
+        if not piecewise or stateful:
             o_fz[i, l] = z[l]
     for e in range(N_ELECTRODES):
         o_charge[i, e] = chg[e]
@@ -498,53 +700,105 @@ def _check(volts, rate, n_rates, load, preload, mass, slope, mu_max, scale, act,
 
 
 @nb.njit(cache=True)
-def _run_serial(W, E, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
+def _buf_size(MT, tf, ti):
+    # the kernel's scratch, with room for the law's constants (at most all of tf)
+    r2 = 2 * ti[4]
+    MI = MT.view(np.int64)
+    return _scratch_size(r2, MI[0], tf.shape[0], N_OUT) + N_LEGS * (MI[1] - r2)
+
+
+@nb.njit(cache=True)
+def _run_serial(MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                 legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
                 o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
                 o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every):
     _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs)
+    buf = np.empty(_buf_size(MT, tf, ti))
     for i in range(rod_x.shape[0]):
-        _motor(i, W, E, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
+        _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
                o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
-               o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every)
+               o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every, buf)
 
 
 @nb.njit(cache=True, parallel=True)
-def _run_parallel(W, E, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
+def _run_parallel(MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                   legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
                   o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
-                  o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every):
+                  o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every, chunk,
+                  n_workers, nxt):
     _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs)
-    for i in nb.prange(rod_x.shape[0]):  # motors are independent: no reduction across them
-        _motor(i, W, E, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
-               legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
-               o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
-               o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every)
+    m = rod_x.shape[0]
+    n_buf = _buf_size(MT, tf, ti)
+    # each worker takes chunks of motors from the shared counter nxt (the caller's, zero)
+    # until none are left: a thread slowed by other work on its core takes fewer (motors
+    # are independent, so which thread runs a motor does not change its result)
+    nxt_addr = nxt.ctypes.data
+    for _ in nb.prange(n_workers):
+        buf = np.empty(n_buf)
+        i0 = _fetch_add(nxt_addr, chunk)
+        while i0 < m:
+            for i in range(i0, min(i0 + chunk, m)):
+                _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale,
+                       act, legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
+                       o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
+                       o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every, buf)
+            i0 = _fetch_add(nxt_addr, chunk)
 
 
 # --- the Python side --------------------------------------------------------------------
 class _Prepared:
     """The tables' arrays as the kernel takes them (one per tables, made once)."""
 
-    __slots__ = ("W", "E", "tf", "ti", "piecewise", "r2", "zero_rates")
+    __slots__ = ("MT", "tf", "ti", "piecewise", "r2", "zero_rates")
 
     def __init__(self, tables: MotorTables):
-        c = np.ascontiguousarray
-        self.W = c(tables.W, dtype=float)
-        self.E = c(tables.E, dtype=float)
+        self.MT = _modal_table(np.asarray(tables.W, float), np.asarray(tables.E, float))
         law = tables.law
         law_eval, law_band = _law_callbacks(law)
-        self.piecewise = bool(law.piecewise_linear)
+        # the friction state passes through untouched (stateless exact solve)
+        self.piecewise = bool(law.piecewise_linear) and not law.n_states
         self.tf = np.concatenate([
             np.asarray(tables.cap, float).reshape(4), [NEWTON_MARGIN],
             np.asarray(tables.damping, float).reshape(tables.r), tables.dts,
             tables.contact_step_stiffness, tables.transverse_step_mobility,
             np.asarray(law.constants(), dtype=float).reshape(-1)])
-        self.ti = np.array([law_eval, law_band, self.piecewise, NEWTON_ITERATIONS, tables.r,
+        self.ti = np.array([law_eval, law_band, law.piecewise_linear, NEWTON_ITERATIONS, tables.r,
                             tables.dts.size], np.int64)
         self.r2 = 2 * tables.r
         self.zero_rates: dict[int, np.ndarray] = {}
+
+
+def _modal_table(W, E) -> np.ndarray:
+    """The leg maps W (G, n_in, ny) and E (G, 2, ny) packed for :func:`_map_legs`: one
+    float64 array, its int64 entries stored bit for bit. Layout: [ny, n_in, G, block
+    offset of each rate]; then per rate: ny + 1 column pointers (pair indices), the
+    offset of its E, the (row, value) pairs of W's non-zero entries column by column
+    (rows ascending), E (2, ny)."""
+    n_g, n_in, ny = W.shape
+    ints: list[int] = [ny, n_in, n_g] + [0] * n_g
+    vals: dict[int, float] = {}
+    for g in range(n_g):
+        ints[3 + g] = len(ints)
+        at_ptr = len(ints)
+        ints += [0] * (ny + 2)
+        if len(ints) % 2:
+            ints.append(0)
+        for c in range(ny):
+            ints[at_ptr + c] = len(ints) // 2
+            for j in np.flatnonzero(W[g, :, c]):
+                ints.append(int(j))
+                vals[len(ints)] = float(W[g, j, c])
+                ints.append(0)
+        ints[at_ptr + ny] = len(ints) // 2
+        ints[at_ptr + ny + 1] = len(ints)
+        for e in np.asarray(E[g], float).reshape(-1):
+            vals[len(ints)] = float(e)
+            ints.append(0)
+    mt = np.array(ints, np.int64).view(np.float64)
+    for k, x in vals.items():
+        mt[k] = x
+    return mt
 
 
 _TOKEN = object()  # a tables' prepared arrays belong to this process (never pickled along)
@@ -618,17 +872,19 @@ def run(
     per_leg = e((3, m, N_LEGS))  # tip velocity, normal, friction
     power = e((4, m))  # electrical, mechanical, friction, damping
     energy = e(m)
-    args = (pr.W, pr.E, pr.tf, pr.ti, volts, rates, cond.load, cond.preload, cond.mass,
+    args = (pr.MT, pr.tf, pr.ti, volts, rates, cond.load, cond.preload, cond.mass,
             f.slope, f.mu_max, f.scale, cond.actuation, state.legs, state.rod_x, state.rod_v,
             state.friction_z, state.slip, state.charge, state.forces, state.damping_power,
             legs, x, v, fz, slip, charge, forces, pdamp, tip, current, per_leg, power, energy,
             rec, rec_off, int(record_every))
-    if m < PARALLEL_MIN_MOTORS or not _PARALLEL["ok"]:
+    if m < PARALLEL_MIN_MOTORS or m * n_steps < PARALLEL_MIN_WORK or not _PARALLEL["ok"]:
         _run_serial(*args)
     else:
         with _PARALLEL_LOCK:
             _PARALLEL["used"] = True
-            _run_parallel(*args)
+            n_workers = nb.get_num_threads()
+            _run_parallel(*args, max(1, min(PARALLEL_CHUNK, m // (4 * n_workers))), n_workers,
+                          np.zeros(1, np.int64))
     new_state = MotorState(legs, x, v, fz, slip, charge, forces, pdamp)
     last = StepOutputs(x, v, tip, per_leg[0], per_leg[1], per_leg[2], slip, charge, current,
                        power[0], power[1], power[2], power[3])
