@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.evaluation import export
+from agents.evaluation import closedloop_eval, export
 from agents.evaluation.policy import (
     EvalError,
     PolicyRun,
@@ -140,6 +140,8 @@ def evaluate(runs: list[PolicyRun], loads: Sequence[float], directions: Sequence
              n_seeds: int, out: Path, budget: bl.Budget | None = None,
              log: Callable[..., Any] = print, plots: bool = True) -> dict:
     """Evaluate policies and baselines; write results and figures to ``out``."""
+    if closedloop_eval.is_closed_loop(runs):  # position / tracking runs: their own set
+        return closedloop_eval.evaluate(runs, out, plots=plots, log=log)
     t0 = time.time()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -301,8 +303,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """The piezo-eval command line; returns the exit status."""
     ap = argparse.ArgumentParser(prog="piezo-eval", description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="*", metavar="RUN_DIR", help="training run directories")
-    ap.add_argument("--loads", default="0:7:8",
-                    help="start:stop:count (count <= 1000) or a comma list, loads in [0, 50] N")
+    ap.add_argument("--loads", default=None,
+                    help="start:stop:count (count <= 1000) or a comma list, loads in [0, 50] N "
+                    "(default 0:7:8; closed-loop runs: the held-out loads 0,2,4,6)")
     ap.add_argument("--direction", choices=["lift", "lower", "both"], default=None,
                     help="default: the runs' directions (lift without a run)")
     ap.add_argument("--seeds", type=int, default=3, help="evaluation seeds per load")
@@ -315,12 +318,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if not 1 <= a.seeds <= MAX_SEEDS:
             raise EvalError(f"--seeds {a.seeds}: must be an integer in [1, {MAX_SEEDS}]")
-        loads = parse_loads(a.loads)
+        loads = parse_loads(a.loads) if a.loads is not None else None
         many = len(a.runs) > 1
         runs = [resolve_run(r, a.model, f"ppo:{Path(r).name}" if many else "ppo")
                 for r in a.runs]
         out = Path(a.out) if a.out else (runs[0].run / "eval" if runs else Path("runs/eval"))
         resolve.check_output_dir(out, "--out")
+        if closedloop_eval.is_closed_loop(runs):  # position / tracking: the held-out sets
+            dirs = ["lift", "lower"] if a.direction in (None, "both") else [a.direction]
+            res = closedloop_eval.evaluate(runs, out, loads=loads, directions=dirs,
+                                           plots=not a.no_plots)
+            print(closedloop_eval.report(res, out))
+            return 0
+        loads = loads if loads is not None else parse_loads("0:7:8")
         for pr in runs:
             pr.model = load_model(pr.model_path, device="cpu")
         if a.direction == "both":

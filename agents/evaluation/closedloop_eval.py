@@ -1,0 +1,536 @@
+"""piezo-eval for the closed-loop tasks: learned policies against the PMD-style baselines.
+
+    piezo-eval RUN_DIR [RUN_DIR ...] [--out DIR] [--model best|final|latest]
+               [--loads 0,2,4,6] [--direction lift|lower|both] [--no-plots]
+
+When the runs were trained on ``PiezoLegsPosition-v0`` (task ``position``) or
+``PiezoLegsSpeed-v0`` (task ``tracking``), piezo-eval hands over to this module. Every
+controller runs the SAME fixed held-out set (:func:`agents.closedloop.evaluate.held_out_cases`)
+through the same batched code path (:func:`agents.closedloop.evaluate.run_cases`), one
+episode per case on the nominal motor (domain randomisation off):
+
+* each learned policy, deterministic, with the VecNormalize statistics it was trained with
+  (the run's model: ``--model best`` by default);
+* the tuned PMD baseline of the task (``pmd``: :class:`~agents.closedloop.PMDController`
+  or :class:`~agents.closedloop.PMDSpeedController` with the gains in
+  ``configs/closedloop/``);
+* for the position task, the jog heuristic (``jog``: :class:`~agents.closedloop.JogMicrostep`
+  with its stored settings).
+
+Position set: moves of 1, 10, 100 and 200 um, lifting (+) and lowering (-), under 0, 2, 4
+and 6 N (``--loads`` replaces the loads, ``--direction`` keeps one direction). Tracking
+set: profiles A and B under the same loads, the load stepping to 6 N - L at 60 % of the
+episode (to 0 N above 6 N). The baselines run on the env of the task's first run (its env
+keywords, load and randomisation aside), so a run's encoder noise or latency applies to
+them too. ``--seeds`` does not apply (each case is one deterministic episode).
+
+Writes to ``--out``: ``results.csv`` (one row per controller and case, the columns of
+:data:`COLUMNS`), ``results.json`` (the rows, the column meanings, the summary per
+controller, the per-load summaries and the ratios learned / baseline) and the figures
+``step_response_<case>.png`` (rod position and log10 |error| against time, baselines and
+learned policies on the same axes, a few representative moves) and
+``speed_tracking_<case>.png`` (reference, baseline and learned speed estimates); prints the
+summary table.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.closedloop.evaluate import (
+    HELD_OUT_LOADS,
+    HELD_OUT_MOVES,
+    HELD_OUT_PROFILES,
+    POSITION_METRICS,
+    TRACKING_METRICS,
+    TrackCase,
+    move_cases,
+    run_cases,
+    summarize,
+)
+from agents.evaluation.policy import EvalError, PolicyRun
+from agents.evaluation.tables import json_value
+from agents.rl import resolve
+
+__all__ = [
+    "CLOSED_LOOP_TASKS",
+    "COLUMNS",
+    "BASELINE_LABELS",
+    "closed_loop_task",
+    "is_closed_loop",
+    "cases_for",
+    "learned_policy",
+    "summary_of",
+    "ratios_of",
+    "format_summary",
+    "evaluate",
+]
+
+CLOSED_LOOP_TASKS = {"PiezoLegsPosition-v0": "position", "PiezoLegsSpeed-v0": "tracking"}
+"""The closed-loop env ids and their task."""
+
+BASELINE_LABELS = {
+    "position": {"pmd": "PMD target mode (tuned)", "jog": "jog + microstep"},
+    "tracking": {"pmd": "PMD speed mode (tuned)"},
+}
+"""The baselines of each task: controller name -> label."""
+
+TRACK_LOAD_MAX = 6.0
+"""The tracking set's load steps go from L to TRACK_LOAD_MAX - L [N] (0 N above it)."""
+TRACK_STEP_AT = 0.6
+"""Fraction of the episode at which the tracking set's load steps."""
+
+COLUMNS = {
+    "controller": "'ppo' (or 'ppo:<run>' for several runs), or a baseline: 'pmd' (the tuned "
+                  "PMD loop of the task), 'jog' (jog + microstep, position task only)",
+    "label": "readable controller name",
+    "task": "'position' or 'tracking'",
+    "case": "the held-out case, e.g. 'lift 200 um, 6 N' or 'A, 2 N'",
+    "direction": "position: 'lift' (a positive move, the weight goes up) or 'lower'",
+    "move_m": "position: the target displacement d [m] (> 0 lifts)",
+    "load_n": "hanging weight at the start [N]",
+    "profile": "tracking: the reference profile (A, B)",
+    "load_to_n": "tracking: the weight after the load step [N]",
+    "settle_time_s": "position: start of the run of samples inside +/- tolerance that lasts "
+                     "to the episode's end [s]; inf when not inside at the end",
+    "overshoot_m": "position: largest excursion past the target in the move's direction [m]",
+    "final_error_m": "position: |d - x| at the episode's end [m]",
+    "hold_rms_error_m": "position: RMS error from the settle time on [m]; inf if not settled",
+    "settled": "position: a finite settle time and the final error within the tolerance",
+    "in_band_last_quarter": "position: fraction of the episode's last quarter spent within "
+                            "the tolerance",
+    "rms_error_after_change_mps": "tracking: RMS speed error over the window after each "
+                                  "reference change and load step, mean over changes [m/s]",
+    "velocity_ripple_mps": "tracking: pooled std of the speed estimate within "
+                           "constant-reference stretches [m/s]",
+    "electrical_energy_j": "electrical energy over the episode [J]",
+    "terminated": "the rod left its travel (episode ended early)",
+}
+"""Every column of results.csv and the rows of results.json, with its meaning."""
+
+_POSITION_COLUMNS = ("controller", "label", "task", "case", "direction", "move_m", "load_n",
+                     *POSITION_METRICS, "settled", "in_band_last_quarter", "terminated")
+_TRACKING_COLUMNS = ("controller", "label", "task", "case", "profile", "load_n", "load_to_n",
+                     *TRACKING_METRICS, "terminated")
+
+
+# --------------------------------------------------------------------------- runs
+
+
+def closed_loop_task(cfg) -> str | None:
+    """The closed-loop task of a training config ('position', 'tracking'), or None."""
+    return CLOSED_LOOP_TASKS.get(getattr(cfg, "env_id", None))
+
+
+def is_closed_loop(runs: Sequence[PolicyRun]) -> bool:
+    """True when the runs are closed-loop runs (every one of them); EvalError for a mix of
+    closed-loop runs and runs of the top-speed task."""
+    tasks = [closed_loop_task(p.cfg) for p in runs]
+    if not any(tasks):
+        return False
+    if not all(tasks):
+        odd = [p.name for p, t in zip(runs, tasks, strict=True) if t is None]
+        raise EvalError("the runs mix closed-loop tasks (PiezoLegsPosition-v0, "
+                        f"PiezoLegsSpeed-v0) with the top-speed task ({', '.join(odd)}): "
+                        "evaluate them in separate piezo-eval calls")
+    return True
+
+
+def _env_kwargs(pr: PolicyRun) -> dict:
+    """The run's env keywords for the evaluation: its own env, the nominal motor (no
+    randomisation), no fixed load (each case sets its load)."""
+    return resolve.env_kwargs(pr.cfg, randomize=False, load=None)
+
+
+def learned_policy(pr: PolicyRun) -> Callable[[np.ndarray], np.ndarray]:
+    """obs (N, D) -> deterministic actions (N, 1) of the run's model, with its VecNormalize
+    statistics applied to the observations (EvalError when the run normalised its
+    observations and the statistics are missing)."""
+    from agents.rl.checkpoints import load_model, load_vecnormalize
+    from piezo_env.sb3 import make_sb3_vec_env
+
+    if pr.model is None:
+        pr.model = load_model(pr.model_path, device="cpu")
+    model = pr.model
+    norm = None
+    if pr.norm_path is not None:
+        probe = make_sb3_vec_env(1, seed=0, info_keys=(), **_env_kwargs(pr))
+        try:
+            norm = load_vecnormalize(pr.norm_path, probe)
+        finally:
+            probe.close()
+    elif pr.cfg.normalize.obs:
+        raise EvalError(f"{pr.model_path}: the VecNormalize statistics the policy needs are "
+                        "missing")
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        o = np.asarray(obs, np.float32)
+        if norm is not None and norm.norm_obs:
+            o = norm.normalize_obs(o)
+        return model.predict(o, deterministic=True)[0]
+
+    return act
+
+
+# --------------------------------------------------------------------------- cases
+
+
+def cases_for(task: str, loads: Sequence[float] | None = None,
+              directions: Sequence[str] = ("lift", "lower")) -> list:
+    """The held-out cases of ``task``; ``loads`` replaces the held-out loads, and
+    ``directions`` keeps the position moves of those directions."""
+    loads = HELD_OUT_LOADS if loads is None else tuple(float(x) for x in loads)
+    if task == "position":
+        cs = move_cases(HELD_OUT_MOVES, loads)
+        return [c for c in cs if ("lift" if c.move > 0 else "lower") in directions]
+    if task == "tracking":
+        return [TrackCase(tuple(lv), tuple(rp), ld,
+                          ((TRACK_STEP_AT, max(0.0, TRACK_LOAD_MAX - ld)),), nm)
+                for ld in loads for lv, rp, nm in HELD_OUT_PROFILES]
+    raise ValueError(f"task must be 'position' or 'tracking', got {task!r}")
+
+
+# --------------------------------------------------------------------------- summary
+
+
+def _finite(v: np.ndarray) -> np.ndarray:
+    return v[np.isfinite(v)]
+
+
+def _median(v) -> float:
+    """Median with inf counting as the worst value (inf when most are inf); NaN if empty."""
+    v = np.asarray(v, float)
+    v = v[~np.isnan(v)]
+    return float(np.median(v)) if v.size else math.nan
+
+
+def _stat(v, fn) -> float:
+    f = _finite(np.asarray(v, float))
+    return float(fn(f)) if f.size else math.nan
+
+
+def summary_of(rows: Sequence[dict], task: str) -> dict:
+    """One controller's summary over its rows.
+
+    position: ``cases``, ``settled_fraction``, ``settle_time_median_s`` (over every case,
+    an unsettled one counting as inf: inf when fewer than half settle),
+    ``settle_time_median_settled_s`` (over the settled cases), ``final_error_max_m``,
+    ``final_error_median_m``, ``overshoot_max_m``, ``overshoot_median_m``,
+    ``hold_rms_median_m`` (settled cases), ``in_band_last_quarter_mean`` and
+    ``energy_mean_j``; tracking: ``cases``, ``rms_error_after_change_mean_mps`` / ``_max``,
+    ``velocity_ripple_mean_mps`` / ``_max`` and ``energy_mean_j``."""
+    col = {k: np.array([r[k] for r in rows], float) for k in rows[0]
+           if k in (*POSITION_METRICS, *TRACKING_METRICS, "in_band_last_quarter")}
+    s: dict[str, Any] = {"cases": len(rows), "terminated": int(sum(r["terminated"]
+                                                                    for r in rows))}
+    if task == "position":
+        settled = np.array([r["settled"] for r in rows], bool)
+        st = np.where(settled, col["settle_time_s"], np.inf)
+        s.update(
+            settled_fraction=float(settled.mean()),
+            settle_time_median_s=_median(st),
+            settle_time_median_settled_s=_median(st[settled]) if settled.any() else math.nan,
+            final_error_max_m=float(np.max(col["final_error_m"])),
+            final_error_median_m=float(np.median(col["final_error_m"])),
+            overshoot_max_m=float(np.max(col["overshoot_m"])),
+            overshoot_median_m=float(np.median(col["overshoot_m"])),
+            hold_rms_median_m=_median(col["hold_rms_error_m"][settled])
+            if settled.any() else math.nan,
+            in_band_last_quarter_mean=float(np.mean(col["in_band_last_quarter"])),
+        )
+    else:
+        e, rp = col["rms_error_after_change_mps"], col["velocity_ripple_mps"]
+        s.update(rms_error_after_change_mean_mps=_stat(e, np.mean),
+                 rms_error_after_change_max_mps=_stat(e, np.max),
+                 velocity_ripple_mean_mps=_stat(rp, np.mean),
+                 velocity_ripple_max_mps=_stat(rp, np.max))
+    s["energy_mean_j"] = _stat(col["electrical_energy_j"], np.mean)
+    return s
+
+
+_RATIO_KEYS = {
+    "position": ("settle_time_median_settled_s", "settle_time_median_s", "settled_fraction",
+                 "final_error_max_m", "overshoot_max_m", "energy_mean_j"),
+    "tracking": ("rms_error_after_change_mean_mps", "rms_error_after_change_max_mps",
+                 "velocity_ripple_mean_mps", "energy_mean_j"),
+}
+
+
+def _ratio(a: float, b: float) -> float:
+    """a / b, with 0 / 0 = 1, x / 0 = inf, x / inf = 0 and inf / inf undefined (NaN)."""
+    if math.isnan(a) or math.isnan(b) or (math.isinf(a) and math.isinf(b)):
+        return math.nan
+    if a == b:
+        return 1.0
+    if b == 0 or math.isinf(a):
+        return math.inf
+    return 0.0 if math.isinf(b) else a / b
+
+
+def ratios_of(summary: dict, task: str, learned: Sequence[str],
+              baselines: Sequence[str]) -> dict:
+    """learned / baseline for every learned controller and baseline, on the headline
+    summary values (< 1 is better, except ``settled_fraction``, where > 1 is)."""
+    return {lc: {b: {k: _ratio(summary[lc][k], summary[b][k]) for k in _RATIO_KEYS[task]}
+                 for b in baselines} for lc in learned}
+
+
+def _fmt(x: float, scale: float, digits: str = ".3g") -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    if math.isinf(x):
+        return "inf"
+    return format(x * scale, digits)
+
+
+def format_summary(result: dict) -> str:
+    """The printed summary tables (one per task) and the ratios learned / baseline."""
+    lines: list[str] = []
+    for task, t in result["tasks"].items():
+        s = {k: {kk: (math.nan if vv is None else vv) for kk, vv in v.items()}
+             for k, v in t["summary"].items()}
+        lines.append(f"{task}: {t['env_id']}, {t['cases']} held-out cases")
+        if task == "position":
+            lines += ["| controller | settled | median settle [ms] (settled) | median settle "
+                      "[ms] (all) | worst final error [nm] | worst overshoot [nm] | "
+                      "energy [mJ] |", "|---|---|---|---|---|---|---|"]
+            for c, v in s.items():
+                lines.append(
+                    f"| {c} | {v['settled_fraction'] * 100:.0f} % | "
+                    f"{_fmt(v['settle_time_median_settled_s'], 1e3)} | "
+                    f"{_fmt(v['settle_time_median_s'], 1e3)} | "
+                    f"{_fmt(v['final_error_max_m'], 1e9)} | {_fmt(v['overshoot_max_m'], 1e9)} "
+                    f"| {_fmt(v['energy_mean_j'], 1e3)} |")
+        else:
+            lines += ["| controller | RMS error after changes, mean / worst [mm/s] | ripple, "
+                      "mean / worst [mm/s] | energy [mJ] |", "|---|---|---|---|"]
+            for c, v in s.items():
+                lines.append(
+                    f"| {c} | {_fmt(v['rms_error_after_change_mean_mps'], 1e3)} / "
+                    f"{_fmt(v['rms_error_after_change_max_mps'], 1e3)} | "
+                    f"{_fmt(v['velocity_ripple_mean_mps'], 1e3)} / "
+                    f"{_fmt(v['velocity_ripple_max_mps'], 1e3)} | "
+                    f"{_fmt(v['energy_mean_j'], 1e3)} |")
+        for lc, per in t["ratios"].items():
+            for b, r in per.items():
+                txt = ", ".join(f"{k} {_fmt(math.nan if x is None else x, 1.0)}"
+                                for k, x in r.items())
+                lines.append(f"  {lc} / {b}: {txt}")
+        lines.append("")
+    return "\n".join(lines).rstrip()
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", text).strip("_")
+
+
+def representative_cases(task: str, cases: Sequence) -> list[int]:
+    """Indices of a few representative cases: position: the largest lift and the largest
+    lowering under the heaviest load, a 10 um lift under a middle load and the smallest
+    lift unloaded (the nearest present); tracking: profile A under the lightest load and
+    profile B under the heaviest."""
+    if not cases:
+        return []
+    loads = sorted({c.load for c in cases})
+    lo, hi, mid = loads[0], loads[-1], loads[len(loads) // 2]
+    if task == "position":
+        want = [(max(HELD_OUT_MOVES), hi), (-max(HELD_OUT_MOVES), hi), (10e-6, mid),
+                (min(HELD_OUT_MOVES), lo)]
+
+        def dist(c, m, ld):
+            return (abs(math.log10(abs(c.move)) - math.log10(abs(m))) + 10 * (
+                np.sign(c.move) != np.sign(m)) + abs(c.load - ld))
+
+        idx = [min(range(len(cases)), key=lambda i, m=m, ld=ld: dist(cases[i], m, ld))
+               for m, ld in want]
+    else:
+        names = [nm for _, _, nm in HELD_OUT_PROFILES]
+        want = [(names[0], lo), (names[-1], hi)]
+        idx = [min(range(len(cases)), key=lambda i, nm=nm, ld=ld: (
+            cases[i].name != nm, abs(cases[i].load - ld))) for nm, ld in want]
+    return list(dict.fromkeys(idx))
+
+
+def _figures(out: Path, task: str, results: dict, tolerance: float | None) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from agents.closedloop.evaluate import plot_speed_tracking, plot_step_response
+
+    first = next(iter(results.values()))
+    paths = []
+    for i in representative_cases(task, first.cases):
+        c = first.cases[i]
+        if task == "position":
+            p = out / f"step_response_{_slug(c.label)}.png"
+            fig = plot_step_response(results, case=i, tolerance=tolerance or 1e-8, path=p)
+        else:
+            p = out / f"speed_tracking_{_slug(c.label)}.png"
+            fig = plot_speed_tracking(results, case=i, path=p)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+# --------------------------------------------------------------------------- evaluation
+
+
+def _row(name: str, label: str, task: str, row: dict) -> dict:
+    return {"controller": name, "label": label, "task": task, **row}
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    tasks = {r["task"] for r in rows}
+    cols = list(_POSITION_COLUMNS if tasks == {"position"} else _TRACKING_COLUMNS
+                if tasks == {"tracking"} else dict.fromkeys(_POSITION_COLUMNS
+                                                            + _TRACKING_COLUMNS))
+    with Path(path).open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+
+
+def _plain(x):
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        x = x.item()
+    return json_value(x)
+
+
+def _evaluate_task(task: str, runs: list[PolicyRun], policies: dict, loads, directions,
+                   plots: bool, out: Path, log: Callable[..., Any]
+                   ) -> tuple[list[dict], dict, list[Path]]:
+    from agents.closedloop.tuning import baseline
+
+    env_id = runs[0].cfg.env_id
+    cases = cases_for(task, loads, directions)
+    if not cases:
+        raise EvalError(f"{task}: no held-out cases left for the directions {directions}")
+    base_kw = _env_kwargs(runs[0])
+    record = plots
+    results: dict = {}
+    labels: dict[str, str] = {}
+    t0 = time.time()
+    for b, label in BASELINE_LABELS[task].items():
+        results[b] = run_cases(baseline(task, b), env_id, cases, env_kwargs=base_kw,
+                               record=record)
+        labels[b] = label
+    log(f"{task}: baselines {', '.join(BASELINE_LABELS[task])} on {len(cases)} cases "
+        f"({time.time() - t0:.0f} s)")
+    learned = []
+    for pr in runs:
+        t0 = time.time()
+        kw = _env_kwargs(pr)
+        results[pr.name] = run_cases(policies[pr.name], pr.cfg.env_id, cases,
+                                     env_kwargs=kw, record=record)
+        labels[pr.name] = f"PPO ({pr.run.name})"
+        learned.append(pr.name)
+        log(f"{task}: {pr.name} ({pr.model_path}) on {len(cases)} cases "
+            f"({time.time() - t0:.0f} s)")
+    rows = [_row(name, labels[name], task, r) for name, res in results.items()
+            for r in res.rows]
+    summary = {name: summary_of(res.rows, task) for name, res in results.items()}
+    if len(learned) > 1:
+        pooled = [r for name in learned for r in results[name].rows]
+        summary["ppo:all"] = summary_of(pooled, task)
+        learned_keys = [*learned, "ppo:all"]
+    else:
+        learned_keys = learned
+    by = ("direction", "load_n") if task == "position" else ("load_n",)
+    per_load = {name: summarize(res.rows, by=by) for name, res in results.items()}
+    baselines = list(BASELINE_LABELS[task])
+    tol = (base_kw.get("task_options") or {}).get("tolerance")
+    if task == "position" and tol is None:
+        from piezo_env.tasks.position import PositionOptions
+
+        tol = PositionOptions().tolerance
+    figures = _figures(out, task, {labels[k]: v for k, v in results.items()}, tol) \
+        if plots else []
+    info = {
+        "env_id": env_id, "cases": len(cases), "case_labels": [c.label for c in cases],
+        "controllers": labels, "learned": learned, "baselines": baselines,
+        "baseline_env_kwargs": {k: v for k, v in base_kw.items()},
+        "tolerance_m": tol,
+        "summary": summary, "by_load": per_load,
+        "ratios": ratios_of(summary, task, learned_keys, baselines),
+    }
+    return rows, info, figures
+
+
+def evaluate(runs: list[PolicyRun], out: Path, loads: Sequence[float] | None = None,
+             directions: Sequence[str] | None = None, plots: bool = True,
+             log: Callable[..., Any] = print) -> dict:
+    """Evaluate closed-loop runs (position and/or tracking) and the baselines of their
+    tasks on the held-out sets; write results.csv, results.json and the figures to
+    ``out``; return the results.json content."""
+    t0 = time.time()
+    if not runs:
+        raise EvalError("no closed-loop run to evaluate")
+    is_closed_loop(runs)
+    directions = tuple(directions or ("lift", "lower"))
+    bad = [d for d in directions if d not in ("lift", "lower")]
+    if bad:
+        raise EvalError(f"directions {bad}: expected 'lift' and/or 'lower'")
+    if loads is not None:
+        loads = [float(x) for x in loads]
+        if not loads or not all(math.isfinite(x) and 0 <= x <= resolve.LOAD_MAX
+                                for x in loads):
+            raise EvalError(f"loads {loads}: expected one or more loads in "
+                            f"[0, {resolve.LOAD_MAX:g}] N")
+    policies = {p.name: learned_policy(p) for p in runs}  # every model loads, or nothing runs
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict] = []
+    tasks: dict[str, dict] = {}
+    figures: list[Path] = []
+    for task in ("position", "tracking"):
+        rs = [p for p in runs if closed_loop_task(p.cfg) == task]
+        if not rs:
+            continue
+        r, info, figs = _evaluate_task(task, rs, policies, loads, directions, plots, out,
+                                       log)
+        rows += r
+        tasks[task] = info
+        figures += figs
+    _write_csv(out / "results.csv", rows)
+    result = {
+        "runs": [{"name": p.name, "run": str(p.run), "task": closed_loop_task(p.cfg),
+                  "model": str(p.model_path),
+                  "vecnormalize": str(p.norm_path) if p.norm_path else None} for p in runs],
+        "loads": list(loads) if loads is not None else list(HELD_OUT_LOADS),
+        "directions": list(directions),
+        "columns": COLUMNS,
+        "rows": rows,
+        "tasks": tasks,
+        "figures": [str(f) for f in figures],
+        "seconds": round(time.time() - t0, 1),
+    }
+    result = _plain(result)
+    (out / "results.json").write_text(json.dumps(result, indent=1) + "\n")
+    return result
+
+
+def report(result: dict, out: Path) -> str:
+    """The summary tables and the list of files written."""
+    files = ["results.csv", "results.json"] + [Path(f).name for f in result["figures"]]
+    return (format_summary(result) + f"\n\nwrote {out}/" + ", ".join(files)
+            + f" ({result['seconds']:.0f} s)")
+

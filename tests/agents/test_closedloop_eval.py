@@ -1,0 +1,177 @@
+"""piezo-eval on closed-loop runs: a tiny PPO run of the position task (and of the tracking
+task) is evaluated with the tuned PMD baseline and the jog heuristic on the same held-out
+set; the documented files are written; bad inputs give ``error:`` and exit status 2."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import pytest
+import yaml
+
+from agents.closedloop.evaluate import HELD_OUT_LOADS, HELD_OUT_MOVES, held_out_cases
+from agents.evaluation import closedloop_eval as cl
+from agents.evaluation.evaluate import main as eval_main
+from agents.rl.config import ConfigError, from_dict
+
+
+def _trains(env_id: str) -> bool:
+    try:
+        from_dict({"env_id": env_id})
+    except ConfigError:
+        return False
+    return True
+
+
+needs_training = pytest.mark.skipif(
+    not (_trains("PiezoLegsPosition-v0") and _trains("PiezoLegsSpeed-v0")),
+    reason="piezo-train does not take the closed-loop env ids")
+
+TINY_CL = {
+    "env": {"observe_load": True, "episode_duration": 0.004},
+    "n_envs": 8,
+    "total_timesteps": 1024,
+    "torch_threads": 1,
+    "checkpoint_freq": 0,
+    "progress_bar": False,
+    "ppo": {"n_steps": 64, "batch_size": 256, "n_epochs": 1, "gamma": 0.99},
+    "policy": {"net_arch": [16, 16]},
+    "eval": {"freq": 512, "n_episodes": 2},
+}
+
+
+def _train(tmp_path_factory, env_id: str):
+    from agents.rl.train import main
+
+    tmp = tmp_path_factory.mktemp(env_id.split("-")[0])
+    cfg = tmp / "tiny.yaml"
+    cfg.write_text(yaml.safe_dump({"env_id": env_id, **TINY_CL}))
+    run = tmp / "run"
+    assert main(["--config", str(cfg), "--out", str(run)]) == 0
+    return run
+
+
+@pytest.fixture(scope="module")
+def position_run(tmp_path_factory):
+    return _train(tmp_path_factory, "PiezoLegsPosition-v0")
+
+
+@pytest.fixture(scope="module")
+def tracking_run(tmp_path_factory):
+    return _train(tmp_path_factory, "PiezoLegsSpeed-v0")
+
+
+def _err(capsys) -> str:
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "Traceback" not in err, err
+    return err
+
+
+# --------------------------------------------------------------------------- no training
+
+
+def test_cases_are_the_held_out_sets():
+    assert cl.cases_for("position") == held_out_cases("position")
+    assert cl.cases_for("tracking") == held_out_cases("tracking")
+    lifts = cl.cases_for("position", loads=[1.0], directions=("lift",))
+    assert [c.move for c in lifts] == list(HELD_OUT_MOVES)
+    assert {c.load for c in lifts} == {1.0}
+    heavy = cl.cases_for("tracking", loads=[8.0])
+    assert all(c.load_steps[0][1] == 0.0 for c in heavy)  # no negative weight
+
+
+def test_summary_counts_unsettled_as_inf():
+    def row(st, fe, settled):
+        return {"settle_time_s": st, "overshoot_m": 1e-9, "final_error_m": fe,
+                "hold_rms_error_m": 1e-9 if settled else math.inf,
+                "electrical_energy_j": 1e-3, "settled": settled,
+                "in_band_last_quarter": 1.0 if settled else 0.0, "terminated": False}
+
+    rows = [row(0.01, 1e-9, True), row(math.inf, 1e-6, False), row(math.inf, 2e-6, False)]
+    s = cl.summary_of(rows, "position")
+    assert s["settled_fraction"] == pytest.approx(1 / 3)
+    assert s["settle_time_median_s"] == math.inf  # most did not settle
+    assert s["settle_time_median_settled_s"] == pytest.approx(0.01)
+    assert s["final_error_max_m"] == pytest.approx(2e-6)
+    r = cl.ratios_of({"ppo": s, "pmd": s}, "position", ["ppo"], ["pmd"])["ppo"]["pmd"]
+    assert r["final_error_max_m"] == 1.0 and math.isnan(r["settle_time_median_s"])
+
+
+def test_representative_cases_pick_distinct_moves():
+    cases = held_out_cases("position")
+    idx = cl.representative_cases("position", cases)
+    labels = [cases[i].label for i in idx]
+    assert labels[:2] == ["lift 200 um, 6 N", "lower 200 um, 6 N"]
+    assert len(set(labels)) == len(labels) >= 3
+
+
+# --------------------------------------------------------------------------- piezo-eval
+
+
+@needs_training
+def test_eval_position_run_writes_documented_files(position_run, tmp_path, capsys):
+    out = tmp_path / "eval"
+    assert eval_main([str(position_run), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "| pmd |" in printed and "| jog |" in printed and "| ppo |" in printed
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    n = len(HELD_OUT_MOVES) * 2 * len(HELD_OUT_LOADS)
+    by = {}
+    for r in rows:
+        by.setdefault(r["controller"], []).append(r)
+    assert set(by) == {"ppo", "pmd", "jog"}
+    assert all(len(v) == n for v in by.values())
+    # the same cases, in the same order, for every controller
+    assert [r["case"] for r in by["ppo"]] == [r["case"] for r in by["pmd"]]
+    assert {r["direction"] for r in rows} == {"lift", "lower"}
+    assert set(cl.COLUMNS) >= set(rows[0])
+    res = json.loads((out / "results.json").read_text())
+    t = res["tasks"]["position"]
+    assert set(t["summary"]) == {"ppo", "pmd", "jog"}
+    for s in t["summary"].values():
+        assert {"settled_fraction", "settle_time_median_s", "final_error_max_m",
+                "overshoot_max_m"} <= set(s)
+    assert set(t["ratios"]["ppo"]) == {"pmd", "jog"}
+    assert len(res["rows"]) == 3 * n
+    figs = [p for p in res["figures"] if "step_response_" in p]
+    assert figs and all((out / p.split("/")[-1]).is_file() for p in figs)
+
+
+@needs_training
+def test_eval_tracking_run(tracking_run, tmp_path, capsys):
+    out = tmp_path / "eval"
+    assert eval_main([str(tracking_run), "--out", str(out), "--loads", "0,6"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    t = res["tasks"]["tracking"]
+    assert set(t["summary"]) == {"ppo", "pmd"} and t["cases"] == 4
+    assert {r["controller"] for r in res["rows"]} == {"ppo", "pmd"}
+    assert "rms_error_after_change_mps" in res["rows"][0]
+    assert any("speed_tracking_" in p for p in res["figures"])
+
+
+@needs_training
+@pytest.mark.parametrize("loads", ["0:7", "x", "-1", "0,99"])
+def test_eval_bad_loads(position_run, tmp_path, capsys, loads):
+    out = tmp_path / "eval"
+    assert eval_main([str(position_run), "--out", str(out), "--loads", loads]) == 2
+    assert "--loads" in _err(capsys)
+    assert not out.exists()
+
+
+@needs_training
+def test_eval_out_is_a_file(position_run, tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert eval_main([str(position_run), "--out", str(f)]) == 2
+    assert "is a file" in _err(capsys)
+    assert f.read_text() == "x"
+
+
+@needs_training
+def test_eval_refuses_a_mix_with_the_speed_task(position_run, trained_run, tmp_path, capsys):
+    out = tmp_path / "eval"
+    assert eval_main([str(position_run), str(trained_run), "--out", str(out)]) == 2
+    assert "separate piezo-eval calls" in _err(capsys)
+    assert not out.exists()
