@@ -707,29 +707,43 @@ def _buf_size(MT, tf, ti):
     return _scratch_size(r2, MI[0], tf.shape[0], N_OUT) + N_LEGS * (MI[1] - r2)
 
 
+@nb.njit(cache=True, inline="always")
+def _unpack(TB):
+    """The modal table, tf and ti out of the tables' one packed array (_Prepared.tb)."""
+    TI = TB.view(np.int64)
+    return TB[TI[0]:TI[0] + TI[1]], TB[TI[2]:TI[2] + TI[3]], TI[TI[4]:TI[4] + TI[5]]
+
+
+# The outputs come in four arrays (fewer arguments to pass; the Python side hands out
+# views): sc (8, M) = rod x, rod v, damping power at the end, energy, then the electrical,
+# mechanical, friction and damping powers; pl (4, M, 4) = tip velocity, normal, friction,
+# slip; qc (2, M, 8) = charge, current; ft (2, M, 4, 2) = forces, tip.
 @nb.njit(cache=True)
-def _run_serial(MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
+def _run_serial(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                 legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
-                o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
-                o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every):
+                o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every):
+    MT, tf, ti = _unpack(TB)
     _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs)
     buf = np.empty(_buf_size(MT, tf, ti))
+    o_pow = sc[4:]
     for i in range(rod_x.shape[0]):
         _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
-               o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
-               o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every, buf)
+               o_legs, sc[0], sc[1], o_fz, pl[3], qc[0], ft[0], sc[2],
+               ft[1], qc[1], pl, o_pow, sc[3], rec, rec_off, rec_every, buf)
 
 
 @nb.njit(cache=True, parallel=True)
-def _run_parallel(MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
+def _run_parallel(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                   legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
-                  o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
-                  o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every, chunk,
+                  o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, chunk,
                   n_workers, nxt):
+    MT, tf, ti = _unpack(TB)
     _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs)
     m = rod_x.shape[0]
     n_buf = _buf_size(MT, tf, ti)
+    o_x, o_v, o_pdamp, energy, o_pow = sc[0], sc[1], sc[2], sc[3], sc[4:]
+    o_slip, o_charge, o_cur, o_forces, o_tip = pl[3], qc[0], qc[1], ft[0], ft[1]
     # each worker takes chunks of motors from the shared counter nxt (the caller's, zero)
     # until none are left: a thread slowed by other work on its core takes fewer (motors
     # are independent, so which thread runs a motor does not change its result)
@@ -742,7 +756,7 @@ def _run_parallel(MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, s
                 _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale,
                        act, legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
                        o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
-                       o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every, buf)
+                       o_tip, o_cur, pl, o_pow, energy, rec, rec_off, rec_every, buf)
             i0 = _fetch_add(nxt_addr, chunk)
 
 
@@ -750,7 +764,7 @@ def _run_parallel(MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, s
 class _Prepared:
     """The tables' arrays as the kernel takes them (one per tables, made once)."""
 
-    __slots__ = ("MT", "tf", "ti", "piecewise", "r2", "zero_rates")
+    __slots__ = ("MT", "tf", "ti", "tb", "piecewise", "r2", "zero_rates")
 
     def __init__(self, tables: MotorTables):
         self.MT = _modal_table(np.asarray(tables.W, float), np.asarray(tables.E, float))
@@ -767,6 +781,7 @@ class _Prepared:
                             tables.dts.size], np.int64)
         self.r2 = 2 * tables.r
         self.zero_rates: dict[int, np.ndarray] = {}
+        self.tb = _pack(self.MT, self.tf, self.ti)  # what the kernel takes: one argument
 
 
 def _modal_table(W, E) -> np.ndarray:
@@ -801,6 +816,22 @@ def _modal_table(W, E) -> np.ndarray:
     return mt
 
 
+def _pack(*arrays) -> np.ndarray:
+    """float64 and int64 arrays in one float64 array (ints bit for bit) behind a header of
+    (offset, size) per array; :func:`_unpack` takes them apart in the kernel."""
+    n = len(arrays)
+    out = np.zeros(2 * n + sum(a.size for a in arrays))
+    head = out[:2 * n].view(np.int64)
+    at = 2 * n
+    for k, a in enumerate(arrays):
+        head[2 * k] = at
+        head[2 * k + 1] = a.size
+        out[at:at + a.size] = a.view(np.float64) if a.dtype == np.int64 else a
+        at += a.size
+    return out
+
+
+_new = tuple.__new__
 _TOKEN = object()  # a tables' prepared arrays belong to this process (never pickled along)
 
 
@@ -860,23 +891,15 @@ def run(
     e = np.empty
     f = cond.friction
     legs = e((m, N_LEGS, pr.r2))
-    x = e(m)
-    v = e(m)
     fz = state.friction_z if pr.piecewise else e((m, N_LEGS))
-    slip = e((m, N_LEGS))
-    charge = e((m, N_ELECTRODES))
-    forces = e((m, N_LEGS, 2))
-    pdamp = e(m)
-    tip = e((m, N_LEGS, 2))
-    current = e((m, N_ELECTRODES))
-    per_leg = e((3, m, N_LEGS))  # tip velocity, normal, friction
-    power = e((4, m))  # electrical, mechanical, friction, damping
-    energy = e(m)
-    args = (pr.MT, pr.tf, pr.ti, volts, rates, cond.load, cond.preload, cond.mass,
-            f.slope, f.mu_max, f.scale, cond.actuation, state.legs, state.rod_x, state.rod_v,
-            state.friction_z, state.slip, state.charge, state.forces, state.damping_power,
-            legs, x, v, fz, slip, charge, forces, pdamp, tip, current, per_leg, power, energy,
-            rec, rec_off, int(record_every))
+    sc = e((8, m))
+    pl = e((4, m, N_LEGS))
+    qc = e((2, m, N_ELECTRODES))
+    ft = e((2, m, N_LEGS, 2))
+    args = (pr.tb, volts, rates, cond.load, cond.preload, cond.mass, f.slope, f.mu_max,
+            f.scale, cond.actuation, state.legs, state.rod_x, state.rod_v, state.friction_z,
+            state.slip, state.charge, state.forces, state.damping_power,
+            legs, fz, sc, pl, qc, ft, rec, rec_off, int(record_every))
     if m < PARALLEL_MIN_MOTORS or m * n_steps < PARALLEL_MIN_WORK or not _PARALLEL["ok"]:
         _run_serial(*args)
     else:
@@ -885,9 +908,15 @@ def run(
             n_workers = nb.get_num_threads()
             _run_parallel(*args, max(1, min(PARALLEL_CHUNK, m // (4 * n_workers))), n_workers,
                           np.zeros(1, np.int64))
-    new_state = MotorState(legs, x, v, fz, slip, charge, forces, pdamp)
-    last = StepOutputs(x, v, tip, per_leg[0], per_leg[1], per_leg[2], slip, charge, current,
-                       power[0], power[1], power[2], power[3])
+    # (rows by index, not unpacked; tuple.__new__, not the named tuples' constructors: a
+    # few hundred ns each on the single env's path)
+    x = sc[0]
+    v = sc[1]
+    slip = pl[3]
+    charge = qc[0]
+    new_state = _new(MotorState, (legs, x, v, fz, slip, charge, ft[0], sc[2]))
+    last = _new(StepOutputs, (x, v, ft[1], pl[0], pl[1], pl[2], slip, charge, qc[1], sc[4],
+                              sc[5], sc[6], sc[7]))
     records = {}
     if n_rec:
         for name in names:  # in the order asked for, as the numpy backend
@@ -895,7 +924,7 @@ def run(
             n = _FIELD_SIZE[name]
             records[name] = rec[off:off + n_rec * m * n].reshape(
                 (n_rec, m) + _FIELD_SHAPE[name])
-    return RunResult(new_state, last, energy, records)
+    return _new(RunResult, (new_state, last, sc[3], records))
 
 
 _EMPTY = np.empty(0)
