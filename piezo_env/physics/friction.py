@@ -180,11 +180,100 @@ class LuGreLaw:
         out[2] = z1
 
 
-LAWS = {"slip": SlipVelocityLaw, "coulomb": CoulombLaw, "lugre": LuGreLaw}
+class StictionLaw:
+    """Slip-velocity friction with true stiction: mu = clip(k v_s + phi, -mu_max, mu_max),
+    phi an elastic-plastic (Prandtl / Jenkins) element of stiffness sigma0 per newton of
+    normal load and yield level mu_c: phi = sigma0 z, dz/dt = v_s while |phi| < mu_c,
+    phi = +/- mu_c (z at +/- mu_c / sigma0) while it slides.
+
+    At rest (v_s = 0) the contact carries any |f| <= mu_c n through phi with no creep; in
+    gross sliding mu = sign(v_s) min(mu_max, mu_c + k |v_s|): the paper's slip-velocity slope
+    on top of the kinetic level mu_c (static limit = kinetic level at zero slip).
+    ``stiffness`` 0 is the rigid limit (phi set-valued in [-mu_c, mu_c] at v_s = 0,
+    no state); mu_c = 0 with a rigid contact is the slip law.
+
+    The implicit step is exact: with z advanced by implicit Euler and clipped to the yield,
+    each leg's friction is a continuous, monotone, piecewise-linear function of the rod's
+    end velocity with four nodes (``numpy_backend.stick_nodes``). ``band`` gives
+    (k, mu_max), ``stick_level`` mu_c and ``stiffness`` sigma0, each times the friction
+    scale. ``__call__`` (the smooth-law interface; not used by the solver) evaluates mu
+    at slip v for the deflection z over dt."""
+
+    name = "stiction"
+    piecewise_linear = True
+
+    def __init__(self, params: MotorParams):
+        self.mu_c = params.stiction_mu
+        self.k = params.stiction_slope
+        self.mu_max = params.stiction_mu_max
+        self.s0 = params.stiction_stiffness
+        self.n_states = 1 if self.s0 > 0.0 else 0
+
+    def band(self, c: FrictionCoeffs):
+        """(slope k [s/m], saturation mu_max [-]), times the scale."""
+        return self.k * c.scale, self.mu_max * c.scale
+
+    def stick_level(self, c: FrictionCoeffs):
+        """Yield level of the elastic-plastic element = static limit mu_c [-], scaled."""
+        return self.mu_c * c.scale
+
+    def stiffness(self, c: FrictionCoeffs):
+        """Elastic-plastic stiffness sigma0 per newton of normal load [1/m], scaled."""
+        return self.s0 * c.scale
+
+    def __call__(self, v, z, dt, c: FrictionCoeffs):
+        k, mu_max, mu_c = self.k * c.scale, self.mu_max * c.scale, self.mu_c * c.scale
+        if self.n_states:
+            zc = self.mu_c / self.s0
+            z1 = np.clip(z + dt * v, -zc, zc)
+            phi = self.s0 * c.scale * z1
+            dphi = np.where(np.abs(z + dt * v) < zc, self.s0 * c.scale * dt, 0.0)
+        else:
+            z1 = z
+            phi = np.sign(v) * mu_c
+            dphi = np.zeros_like(v)
+        raw = k * v + phi
+        mu = np.clip(raw, -mu_max, mu_max)
+        dmu = np.where(np.abs(raw) < mu_max, k + dphi, 0.0)
+        return mu, dmu, z1
+
+    def constants(self) -> tuple[float, ...]:
+        return (self.mu_c, self.k, self.mu_max, self.s0)
+
+    @staticmethod
+    def compiled_eval(v, z, dt, p, out):
+        scale, mu_c, k, mu_max, s0 = p[2], p[3], p[4], p[5], p[6]
+        if s0 > 0.0:
+            zc = mu_c / s0
+            zt = z + dt * v
+            z1 = min(max(zt, -zc), zc)
+            phi = s0 * scale * z1
+            dphi = s0 * scale * dt if abs(zt) < zc else 0.0
+        else:
+            z1 = z
+            phi = (1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)) * mu_c * scale
+            dphi = 0.0
+        raw = k * scale * v + phi
+        lim = mu_max * scale
+        out[0] = min(max(raw, -lim), lim)
+        out[1] = k * scale + dphi if abs(raw) < lim else 0.0
+        out[2] = z1
+
+    @staticmethod
+    def compiled_band(p, out):
+        out[0] = p[4] * p[2]
+        out[1] = p[5] * p[2]
+        out[2] = p[3] * p[2]
+        if p[6] > 0.0:  # rigid contacts leave out[3] alone
+            out[3] = p[6] * p[2]
+
+
+LAWS = {"slip": SlipVelocityLaw, "coulomb": CoulombLaw, "lugre": LuGreLaw,
+        "stiction": StictionLaw}
 
 
 def make_law(name: str, params: MotorParams):
-    """The friction law called ``name`` ('slip', 'coulomb' or 'lugre')."""
+    """The friction law called ``name`` ('slip', 'coulomb', 'lugre' or 'stiction')."""
     if name not in LAWS:
         raise ValueError(f"friction must be one of {sorted(LAWS)}, got {name!r}")
     return LAWS[name](params)

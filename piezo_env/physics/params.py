@@ -92,6 +92,21 @@ class MotorParams:
     """LuGre static (breakaway) coefficient [-]."""
     lugre_stribeck_velocity: float = 1e-3
     """LuGre Stribeck velocity [m/s]."""
+    stiction_mu: float = 0.2
+    """Stiction law: yield level mu_c of the elastic-plastic contact element [-]: the static
+    limit (a contact at rest carries any |f| <= mu_c n without creep) and the kinetic level
+    at zero slip (sliding: mu = mu_c + k |v_s|). Default our choice; fitted in the
+    calibrated set (docs/model.md#friction-laws)."""
+    stiction_slope: float = 31.25
+    """Stiction law: slip-velocity slope k [s/m] on top of the elastic-plastic element, one
+    value for both directions. Default the slip law's lifting default; fitted."""
+    stiction_mu_max: float = 0.3
+    """Stiction law: saturation of mu [-], >= ``stiction_mu`` (as ``friction_mu_max``)."""
+    stiction_stiffness: float = 5e4
+    """Stiction law: stiffness sigma0 of the elastic-plastic element per newton of normal
+    load [1/m] (0: rigid contact). Default of the order of the LuGre bristle stiffness
+    (2e4 1/m); fitted. An effective value: it carries every tangential compliance between
+    the leg tips and the rod that the leg model leaves out."""
     name: str = "table1"
     """Label of the set."""
     provenance: tuple = field(default=(), compare=False)
@@ -109,6 +124,9 @@ class MotorParams:
                 raise ValueError(
                     f"MotorParams.{f.name} = {value!r} is outside the allowed range [{lo}, {hi}]"
                 )
+        if self.stiction_mu > self.stiction_mu_max:
+            raise ValueError(f"MotorParams.stiction_mu = {self.stiction_mu!r} exceeds "
+                             f"stiction_mu_max = {self.stiction_mu_max!r}")
         for f in ("n_elements", "n_modes"):
             if int(getattr(self, f)) != getattr(self, f):
                 raise ValueError(f"MotorParams.{f} must be an integer")
@@ -223,6 +241,10 @@ _RANGES: dict[str, tuple[float, float]] = {
     "lugre_sigma2": (0.0, 1e6),
     "lugre_mu_static": (0.0, 5.0),
     "lugre_stribeck_velocity": (1e-9, 1.0),
+    "stiction_mu": (0.0, 5.0),
+    "stiction_slope": (1e-3, 1e6),
+    "stiction_mu_max": (1e-3, 5.0),
+    "stiction_stiffness": (0.0, 1e12),
 }
 
 TABLE1 = MotorParams()
@@ -243,13 +265,18 @@ def calibration_record() -> dict:
 
 
 def params_from_record(record: dict, base: MotorParams = TABLE1) -> MotorParams:
-    """The calibrated MotorParams of a fit record, each fitted value noting what it was
-    fitted to."""
+    """The calibrated MotorParams of a fit record (the slip fit, plus the stiction law's
+    fit under 'stiction' when present), each fitted value noting what it was fitted to."""
     note = (f"least squares to {record['data']['source']}, loads "
             f"{record['data']['lift_load'][0]}-{record['data']['lift_load'][-1]} N; "
             f"rms residual {record['rms_residual_mm_per_s']:.3f} mm/s")
     prov = tuple((k, note) for k in record["values"])
-    return base.replace(**record["values"], name="calibrated", provenance=prov)
+    values = dict(record["values"])
+    stiction = record.get("stiction")  # the stiction law's fit, on the same actuation
+    if stiction:
+        values.update(stiction["values"])
+        prov += tuple((k, stiction["fitted_to"][k]) for k in stiction["values"])
+    return base.replace(**values, name="calibrated", provenance=prov)
 
 
 @lru_cache(maxsize=1)

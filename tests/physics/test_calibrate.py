@@ -9,7 +9,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_env.calibrate import FITTED, PAPER_DATA, fit, model_speeds
+from piezo_env.calibrate import (
+    FITTED,
+    HOLDING_OVER_STALL,
+    PAPER_DATA,
+    STICTION_FITTED,
+    fit,
+    model_speeds,
+)
 from piezo_env.physics.params import (
     TABLE1,
     calibrated_params,
@@ -25,18 +32,40 @@ def record():
 
 def test_calibrated_params_have_provenance(record):
     """The default set is named 'calibrated', carries one provenance note per fitted
-    field naming the data it was fitted to and its residual, holds exactly the stored
-    values, and differs from Table 1 only in the fitted fields (plus name/provenance)."""
+    field (the slip fit's and the stiction fit's) naming the data it was fitted to,
+    holds exactly the stored values, and differs from Table 1 only in the fitted fields
+    (plus name/provenance)."""
     p = calibrated_params()
     assert p.name == "calibrated"
     prov = dict(p.provenance)
-    assert set(prov) == set(FITTED) == set(record["values"])
-    for note in prov.values():
-        assert "eq. 22" in note and "rms residual" in note
+    stiction = record["stiction"]
+    assert set(FITTED) == set(record["values"])
+    assert set(STICTION_FITTED) == set(stiction["values"]) == set(stiction["fitted_to"])
+    assert set(prov) == set(FITTED) | set(STICTION_FITTED)
     for f in FITTED:
+        assert "eq. 22" in prov[f] and "rms residual" in prov[f]
         assert getattr(p, f) == record["values"][f]
+    assert "eq. 22" in prov["stiction_stiffness"] and "stall" in prov["stiction_mu"]
+    for f in STICTION_FITTED:
+        assert getattr(p, f) == stiction["values"][f]
+    for f in FITTED + STICTION_FITTED:
         assert getattr(p, f) != getattr(TABLE1, f)
-    assert p.replace(**{f: getattr(TABLE1, f) for f in FITTED}, name=TABLE1.name) == TABLE1
+    assert p.replace(**{f: getattr(TABLE1, f) for f in FITTED + STICTION_FITTED},
+                     name=TABLE1.name) == TABLE1
+
+
+def test_stiction_record_is_consistent(record):
+    """The stiction fit keeps the slip fit's actuation scale and the saturation; its
+    holding force is mu_c N, HOLDING_OVER_STALL times its stored stall load (1e-6), and
+    its rms is that of its residuals (1e-12)."""
+    st = record["stiction"]
+    p = calibrated_params()
+    assert st["fixed"]["actuation_scale"] == record["values"]["actuation_scale"]
+    assert st["fixed"]["stiction_mu_max"] == p.stiction_mu_max
+    assert st["holding_force_n"] == pytest.approx(p.stiction_mu * p.preload, rel=1e-12)
+    assert st["holding_over_stall"] == pytest.approx(HOLDING_OVER_STALL, rel=1e-6)
+    r = np.concatenate([st["residuals_mm_per_s"]["lift"], st["residuals_mm_per_s"]["lower"]])
+    assert st["rms_residual_mm_per_s"] == pytest.approx(np.sqrt(np.mean(r**2)), abs=1e-12)
 
 
 def test_stored_data_are_the_paper_lines(record):

@@ -39,8 +39,8 @@ def _coeffs(slope=30.0, mu_max=0.3, scale=1.0, shape=(1, 1)):
 
 
 def test_law_registry():
-    """The three friction laws are registered; an unknown name raises naming 'friction'."""
-    assert set(LAWS) == {"slip", "coulomb", "lugre"}
+    """The four friction laws are registered; an unknown name raises naming 'friction'."""
+    assert set(LAWS) == {"slip", "coulomb", "lugre", "stiction"}
     for name in LAWS:
         assert make_law(name, TABLE1).name == name
     with pytest.raises(ValueError, match="friction"):

@@ -142,9 +142,9 @@ def step(
     g = (0.5 * dt) / cond.mass
     v_half = state.rod_v - g * (state.forces[..., 1].sum(axis=1) + cond.load)
     if tables.law.piecewise_linear:
-        v_new, fric = _solve_saturated(tables.law, cond, normal, w, h, g, v_half)
+        v_new, fric, z_new = _solve_saturated(tables.law, cond, normal, w, h, g, v_half,
+                                              state.friction_z, dtc)
         vs = w - h * fric - v_new[:, None]
-        z_new = state.friction_z
     else:
         v_new, fric, vs, z_new = _solve_newton(tables.law, state, cond, normal, w, h, g,
                                                v_half, dtc)
@@ -193,14 +193,17 @@ def _rows(m: int) -> np.ndarray:
     return np.arange(m)
 
 
-def _solve_saturated(law, cond, normal, w, h, g, vn):
-    """Exact implicit step for mu = clip(k v_s, -mu_max, mu_max).
+def _solve_saturated(law, cond, normal, w, h, g, vn, z0=None, dt=None):
+    """Exact implicit step for mu = clip(k v_s, -mu_max, mu_max); laws with a stick level
+    (``stick_level``) go to :func:`_solve_stick`. Returns (v, friction, friction state).
 
     Given the rod's end velocity v, each leg's slip solves u + h n mu(u) = w - v, so its
     friction is f_i(v) = n_i mu_max clip((w_i - v) / B_i, -1, 1), B_i = (mu_max/k)(1 + h n_i k).
     The rod balance rho(v) = v - vn - g (sum_i f_i(v) - L0) = 0 is then piecewise linear and
     increasing in v: evaluate it at the 8 breakpoints w_i +/- B_i and interpolate.
     """
+    if getattr(law, "stick_level", None) is not None:
+        return _solve_stick(law, cond, normal, w, h, g, vn, z0, dt)
     k, mu_max = law.band(cond.friction)
     m = normal.shape[0]
     fmax = normal * mu_max
@@ -227,7 +230,98 @@ def _solve_saturated(law, cond, normal, w, h, g, vn):
     u = w - v[:, None]
     u /= half
     fric = fmax * np.minimum(np.maximum(u, -1.0), 1.0)
-    return v, fric
+    return v, fric, z0
+
+
+def stick_nodes(k, mu_max, mu_c, sigma0, normal, h, z0, dt):
+    """The four nodes (s_j, f_j), j = 1..4, of one contact's implicit friction f(s) and the
+    slopes of its segments, for mu = clip(k u + phi, -mu_max, mu_max) with phi the
+    elastic-plastic element (stiffness sigma0 per newton, yield mu_c, deflection z;
+    sigma0 None: rigid, phi in [-mu_c, mu_c] set-valued at u = 0), u the slip at the step
+    end and s = u + h n mu the free slip. Below s_1 f = -n mu_max, above s_4 f = +n mu_max;
+    on [s_1, s_2] and [s_3, s_4] phi = -/+ mu_c (sliding, slope a_pl), on [s_2, s_3] the
+    element is elastic (sticking, slope a_el); a segment may be empty (saturation inside
+    the elastic range, or mu_c = 0 with a rigid contact). Arrays broadcast; returns
+    (s1, s2, s3, s4, f1, f2, f3, f4, a_pl, a_el)."""
+    hn = h * normal
+    if sigma0 is None:  # rigid: the elastic range is u = 0
+        e_lo = e_hi = np.zeros_like(normal * z0)
+        m2, m3 = -mu_c, mu_c
+        a2, a3 = e_lo, e_hi
+        ke = None
+    else:
+        zc = mu_c / sigma0
+        e_lo = (-zc - z0) / dt
+        e_hi = (zc - z0) / dt
+        ke = k + sigma0 * dt
+        # saturation inside the elastic range empties that side's sliding segment
+        in_hi = k * e_hi + mu_c > mu_max
+        in_lo = k * e_lo - mu_c < -mu_max
+        a3 = np.where(in_hi, (mu_max - sigma0 * z0) / ke, e_hi)
+        a2 = np.where(in_lo, (-mu_max - sigma0 * z0) / ke, e_lo)
+        m3 = np.where(in_hi, mu_max, k * e_hi + mu_c)
+        m2 = np.where(in_lo, -mu_max, k * e_lo - mu_c)
+    a4 = np.maximum((mu_max - mu_c) / k, a3)
+    a1 = np.minimum((mu_c - mu_max) / k, a2)
+    s1 = a1 - hn * mu_max
+    s2 = a2 + hn * m2
+    s3 = a3 + hn * m3
+    s4 = a4 + hn * mu_max
+    a_pl = normal * k / (1.0 + hn * k)
+    a_el = 1.0 / h if ke is None else normal * ke / (1.0 + hn * ke)
+    return (s1, s2, s3, s4, -normal * mu_max, normal * m2, normal * m3, normal * mu_max,
+            a_pl, a_el)
+
+
+def stick_friction(nodes, s):
+    """f(s) of one contact from its :func:`stick_nodes` (arrays broadcast)."""
+    s1, s2, s3, s4, f1, f2, f3, f4, a_pl, a_el = nodes
+    return np.where(s <= s1, f1, np.where(s <= s2, f1 + a_pl * (s - s1), np.where(
+        s <= s3, f2 + a_el * (s - s2), np.where(s <= s4, f3 + a_pl * (s - s3), f4))))
+
+
+def _solve_stick(law, cond, normal, w, h, g, vn, z0, dt):
+    """Exact implicit step for a law with a stick level (``StictionLaw``): each leg's
+    friction f_i(s), s = w_i - v, is continuous, monotone and piecewise linear with four
+    nodes (:func:`stick_nodes`), so rho(v) = v - vn - g (sum_i f_i(w_i - v) - L0) is
+    piecewise linear and increasing: evaluate it at the 16 breakpoints v = w_i - s_j, take
+    the largest with rho < 0 and the smallest with rho >= 0 (neighbours) and interpolate
+    (slope 1 beyond them, where every leg is saturated). The elastic-plastic deflection
+    is updated from the solved slip; a contact without normal load is released (z = 0)."""
+    c = cond.friction
+    k, mu_max = law.band(c)
+    mu_c = law.stick_level(c)
+    sigma0 = law.stiffness(c) if law.n_states else None
+    hk = h if np.ndim(h) == 0 else h[..., None]
+    dtk = dt if np.ndim(dt) == 0 else dt[..., None]
+    nodes = stick_nodes(k[..., None], mu_max[..., None], mu_c[..., None],
+                        None if sigma0 is None else sigma0[..., None], normal[..., None], hk,
+                        z0[..., None], dtk)  # (M, 4, 1) each
+    bp = (w[..., None] - np.concatenate(nodes[:4], axis=2)).reshape(w.shape[0], 1, 16)
+    # rho at every breakpoint: friction of every leg (M, 4, 16) summed over the legs
+    f_at = stick_friction(nodes, w[..., None] - bp)
+    rho = bp[:, 0] - vn[:, None] - g[:, None] * (f_at.sum(axis=1) - cond.load[:, None])
+    bp = bp[:, 0]
+    neg = rho < 0.0
+    b_lo = np.where(neg, bp, -np.inf).max(axis=1)
+    b_hi = np.where(neg, np.inf, bp).min(axis=1)
+    r_lo = np.where(bp == b_lo[:, None], rho, -np.inf).max(axis=1)
+    r_hi = np.where(bp == b_hi[:, None], rho, np.inf).min(axis=1)
+    lo_ok, hi_ok = np.isfinite(b_lo), np.isfinite(b_hi)
+    both = lo_ok & hi_ok
+    # beyond the outermost breakpoint every leg is saturated: slope 1
+    b_lo, r_lo = np.where(lo_ok, b_lo, b_hi), np.where(lo_ok, r_lo, r_hi)
+    b_hi, r_hi = np.where(hi_ok, b_hi, b_lo), np.where(hi_ok, r_hi, r_lo)
+    v = b_lo - r_lo * np.where(both, (b_hi - b_lo) / np.where(both, r_hi - r_lo, 1.0), 1.0)
+    s = w - v[:, None]
+    fric = stick_friction(nodes, s[..., None])[..., 0]
+    if law.n_states:
+        zc = mu_c / sigma0
+        z_new = np.clip(z0 + dt * (s - h * fric), -zc, zc)
+        z_new = np.where(normal > 0.0, z_new, 0.0)
+    else:
+        z_new = z0
+    return v, fric, z_new
 
 
 
