@@ -91,8 +91,9 @@ class PiezoLegsConfig:
     """Motor parameter set: 'calibrated' (Table 1 with the fitted actuation and friction
     slopes, the default), 'table1' (the raw paper set) or a :class:`MotorParams`."""
     friction: str = "slip"
-    """Contact friction law: 'slip' (paper, slip-velocity), 'coulomb' (regularised) or
-    'lugre'."""
+    """Contact friction law: 'slip' (paper, slip-velocity; no static friction, so the rod
+    slides down at 0 V), 'stiction' (the same slope on an elastic-plastic element: holds
+    its load at rest; docs/model.md#friction-laws), 'coulomb' (regularised) or 'lugre'."""
     action_mode: ActionMode = "channels"
     """'channels' (4 channel voltages per control period), 'electrodes' (8 electrode
     voltages), 'waveform' (one drive cycle per step: frequency + K-sample table) or
