@@ -29,11 +29,12 @@ import numpy as np
 
 from piezo_env.physics import DEFAULT_DT, Trapezoid, motor_tables
 from piezo_env.physics.backends import get_backend
+from piezo_env.physics.friction import DEFAULT_FRICTION
 from piezo_env.physics.params import calibrated_params
 from piezo_env.physics.rollout import CHUNK_STEPS
 
 
-def bench_run(backend: str, n_motors: int, sim_time: float, friction: str = "slip",
+def bench_run(backend: str, n_motors: int, sim_time: float, friction: str = DEFAULT_FRICTION,
               dt: float = DEFAULT_DT) -> dict:
     be = get_backend(backend)
     model = motor_tables(calibrated_params(), dt, friction)

@@ -16,10 +16,11 @@ import numpy as np
 
 from piezo_env.physics import DEFAULT_DT, Trapezoid, motor_tables
 from piezo_env.physics.backends.numpy_backend import step
+from piezo_env.physics.friction import DEFAULT_FRICTION
 from piezo_env.physics.params import calibrated_params
 
 
-def bench(n_motors: int, sim_time: float, dt: float = DEFAULT_DT, friction: str = "slip"):
+def bench(n_motors: int, sim_time: float, dt: float = DEFAULT_DT, friction: str = DEFAULT_FRICTION):
     model = motor_tables(calibrated_params(), dt, friction)
     cond = model.conditions(n_motors, load=np.linspace(0, 6, n_motors))
     state = model.initial_state(n_motors)

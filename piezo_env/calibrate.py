@@ -30,6 +30,7 @@ import scipy.optimize
 
 from .physics.driver import DriverLimits, sample_drives
 from .physics.drives import Trapezoid, channels_to_electrodes
+from .physics.friction import DEFAULT_FRICTION
 from .physics.kernel import motor_tables
 from .physics.params import (
     CALIBRATION_FILE,
@@ -76,7 +77,7 @@ PAPER_DATA = LoadSpeedData()
 
 def model_speeds(params: MotorParams, data: LoadSpeedData, *, cycles: int = 14,
                  dt: float = DEFAULT_DT, drive: Trapezoid | None = None,
-                 friction: str = "slip"):
+                 friction: str = DEFAULT_FRICTION):
     """Model speed magnitudes [m/s] at the data's loads (mean over the last 5 cycles)."""
     drive = drive or Trapezoid()
     out = []
@@ -97,7 +98,7 @@ def fit(data: LoadSpeedData = PAPER_DATA, base: MotorParams = TABLE1, *,
 
     def residual(x):
         p = base.replace(**dict(zip(FITTED, x, strict=True)))
-        lift, lower = model_speeds(p, data, dt=dt)
+        lift, lower = model_speeds(p, data, dt=dt, friction="slip")  # the slip law's fit
         return (np.concatenate([lift, lower]) - target) * 1e3  # mm/s
 
     sol = scipy.optimize.least_squares(
@@ -145,7 +146,7 @@ class StallGrid:
         return out
 
 
-def tuned_speeds(params: MotorParams, loads, friction: str = "slip", *,
+def tuned_speeds(params: MotorParams, loads, friction: str = DEFAULT_FRICTION, *,
                  grid: StallGrid | None = None, dt: float = DEFAULT_DT):
     """The best lifting speed [m/s] over the trapezoids of ``grid`` at each load [N], and
     the best trapezoid per load: every (drive, load) pair is one motor of one batched run
@@ -172,7 +173,7 @@ def tuned_speeds(params: MotorParams, loads, friction: str = "slip", *,
     return speed[best, np.arange(n_l)], [drives[j] for j in best]
 
 
-def tuned_stall_load(params: MotorParams, friction: str = "slip", *, step: float = 1.0,
+def tuned_stall_load(params: MotorParams, friction: str = DEFAULT_FRICTION, *, step: float = 1.0,
                      fine: float = 0.25, max_load: float = 30.0,
                      grid: StallGrid | None = None, dt: float = DEFAULT_DT) -> dict:
     """Stall load of the tuned trapezoid [N]: the lightest load at which the best lifting

@@ -19,7 +19,7 @@ import numpy as np
 from .physics.backends import BACKENDS, DEFAULT_BACKEND
 from .physics.driver import CyclePlayer, DriverLimits, RampPlayer
 from .physics.drives import Delta, Rhomb
-from .physics.friction import LAWS
+from .physics.friction import DEFAULT_FRICTION, LAWS
 from .physics.microstep import MicrostepPlayer
 from .physics.params import MotorParams, resolve_params
 from .physics.sensors import Encoder
@@ -90,10 +90,11 @@ class PiezoLegsConfig:
     params: str | MotorParams = "calibrated"
     """Motor parameter set: 'calibrated' (Table 1 with the fitted actuation and friction
     slopes, the default), 'table1' (the raw paper set) or a :class:`MotorParams`."""
-    friction: str = "slip"
-    """Contact friction law: 'slip' (paper, slip-velocity; no static friction, so the rod
-    slides down at 0 V), 'stiction' (the same slope on an elastic-plastic element: holds
-    its load at rest; docs/model.md#friction-laws), 'coulomb' (regularised) or 'lugre'."""
+    friction: str = DEFAULT_FRICTION
+    """Contact friction law: 'stiction' (the default: the paper's slip-velocity slope on an
+    elastic-plastic element, holds its load at rest; docs/model.md#friction-laws), 'slip'
+    (the paper's law; no static friction, so the rod slides down at 0 V), 'coulomb'
+    (regularised) or 'lugre'."""
     action_mode: ActionMode = "channels"
     """'channels' (4 channel voltages per control period), 'electrodes' (8 electrode
     voltages), 'waveform' (one drive cycle per step: frequency + K-sample table) or

@@ -57,7 +57,8 @@ def test_baseline_drives_give_the_reference_speeds(direction):
     from piezo_env.physics.params import calibrated_params
 
     drives = json.loads(str(REF[f"baseline_{direction}_drives"]))
-    s = bl.SweepSettings(loads=ref.LOADS, direction=direction, budget=bl.Budget.quick())
+    s = bl.SweepSettings(loads=ref.LOADS, direction=direction, budget=bl.Budget.quick(),
+                         friction="slip")
     p = calibrated_params()
     specs = [bl.DriveSpec.from_dict(d) for n in bl.BASELINES for d in drives[n]]
     loads = np.tile(ref.LOADS, len(bl.BASELINES))

@@ -44,6 +44,7 @@ import numpy as np
 from agents.evaluation import export
 from agents.openloop import baselines as bl
 from piezo_env.physics import DEFAULT_DT, PeriodicDrive, channels_to_electrodes, simulate
+from piezo_env.physics.friction import DEFAULT_FRICTION
 
 __all__ = ["TARGETS", "TARGET_LOADS", "RAIL_TOL", "SLEW_TOL", "FULL_SHARE", "voltage_features",
     "contact_features", "describe_drives", "policy_names", "seed_table", "targets",
@@ -128,7 +129,7 @@ def contact_features(normal: np.ndarray, tip_velocity: np.ndarray, rod_v: np.nda
 
 
 def describe_drives(params, drives: list[dict], direction: str, limits: bl.DriverLimits,
-                    duration: float, friction: str = "slip", dt: float = DEFAULT_DT,
+                    duration: float, friction: str = DEFAULT_FRICTION, dt: float = DEFAULT_DT,
                     keep_traces: bool = False) -> list[dict]:
     """Run M drives at once, each {'name', 'load', 'volts' (T+1, 4) [V], 'frequency' [Hz],
     optional 'cycles' (drive cycles in its period, default 1)}, open loop on the physics

@@ -35,6 +35,7 @@ import numpy as np
 
 from piezo_env.physics import CHANNELS, PeriodicDrive, channels_to_electrodes, simulate
 from piezo_env.physics.driver import rate_limit
+from piezo_env.physics.friction import DEFAULT_FRICTION
 
 __all__ = ["CSV_COLUMNS", "Cycle", "waveform_cycle_voltages", "cycle_from_waveform",
     "find_period", "channel_cycle_candidates", "dominant_harmonic", "cycle_from_channels",
@@ -202,7 +203,7 @@ def cycle_from_channels(config, load: float, t: np.ndarray, u: np.ndarray) -> Cy
 
 
 def select_cycle(candidates: list[Cycle], target_speed: float, params, duration: float,
-                 slew_rate: float, friction: str = "slip") -> tuple[Cycle, np.ndarray]:
+                 slew_rate: float, friction: str = DEFAULT_FRICTION) -> tuple[Cycle, np.ndarray]:
     """The candidate whose open-loop replay comes nearest ``target_speed`` [mm/s] (the
     policy's): a closed-loop policy that is only quasi-periodic holds many slightly
     different cycles. All candidates replay in one batched physics run (the model and
@@ -288,7 +289,7 @@ class Replay:
     """(T, 4) channel voltages of the replay [V]."""
 
 
-def replay(cycle: Cycle, params, duration: float, friction: str = "slip",
+def replay(cycle: Cycle, params, duration: float, friction: str = DEFAULT_FRICTION,
            measure_from: float = 0.5, slew_rate: float | None = None) -> Replay:
     """Play the cycle periodically, open loop, with the physics core's simulate
     (electrodes=) at the cycle's physics step, through the driver's slew limit when

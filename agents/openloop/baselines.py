@@ -35,6 +35,7 @@ import numpy as np
 
 from piezo_env.physics import DEFAULT_DT, MotorParams
 from piezo_env.physics.driver import DriverLimits
+from piezo_env.physics.friction import DEFAULT_FRICTION
 
 from .batch import BatchResult, evaluate_specs, metrics_rows, periodic_window, run_batch
 from .registry import BASELINES, LABELS, REGISTRY, SweepContext
@@ -98,7 +99,7 @@ class SweepSettings:
     measure_from: float = 0.5
     """Evaluation window start as a fraction of the run."""
     waveform_samples: int = 16
-    friction: str = "slip"
+    friction: str = DEFAULT_FRICTION
     dt: float = DEFAULT_DT
     budget: Budget = field(default_factory=Budget)
 

@@ -23,6 +23,7 @@ from piezo_env.physics import (
     rollout,
 )
 from piezo_env.physics.driver import DriverLimits
+from piezo_env.physics.friction import DEFAULT_FRICTION
 
 from .specs import drive_voltages
 
@@ -58,7 +59,7 @@ class BatchResult:
 
 
 def run_batch(params: MotorParams, voltages: np.ndarray, loads, direction: str,
-              window_start, *, dt: float = DEFAULT_DT, friction: str = "slip",
+              window_start, *, dt: float = DEFAULT_DT, friction: str = DEFAULT_FRICTION,
               record: bool = False) -> BatchResult:
     """Run M motors under precomputed channel voltages (T+1, M, 4) with the physics core's
     model and step (the same as :func:`simulate`). Measurement per motor over

@@ -53,6 +53,7 @@ from agents.openloop import baselines as bl
 from agents.openloop.optimise import Method, Search, run_searches
 from piezo_env.physics import DEFAULT_DT, LegFEM, MotorParams, reduce_leg
 from piezo_env.physics.driver import limit_targets
+from piezo_env.physics.friction import DEFAULT_FRICTION
 
 __all__ = ["LOADS", "DIRECTION", "TARGET_RATIO", "SENSITIVITY_MAX_FREQUENCY", "FINE_SAMPLES",
     "SLEW_FULL", "FIT_SAMPLES", "default_limits", "default_params", "tip_gain",
@@ -276,7 +277,7 @@ def general_voltages(drives: list[GeneralDrive], limits: bl.DriverLimits,
 
 def evaluate(params: MotorParams, drives: list[GeneralDrive], loads, limits: bl.DriverLimits,
              *, duration: float = 0.02, measure_from: float = 0.5, dt: float = DEFAULT_DT,
-             friction: str = "slip", record: bool = False) -> bl.BatchResult:
+             friction: str = DEFAULT_FRICTION, record: bool = False) -> bl.BatchResult:
     """Lifting speed etc. of M general drives at loads (M,) (the baselines' measurement:
     the last whole cycles within the second half of the run)."""
     n_steps = int(round(duration / dt))
@@ -411,7 +412,7 @@ METHOD = Method(recombination=0.9, xatol=1e-4, fatol=1e-4, adaptive=True,
 
 
 def optimise(params: MotorParams, problems: list[dict], budget: BoundBudget, log=print,
-             tag: str = "") -> list[dict]:
+             tag: str = "", friction: str = DEFAULT_FRICTION) -> list[dict]:
     """Maximise the lifting speed for several problems in lock-step (one batched physics
     run per round). Each problem: {'space': Space, 'load': L0, 'seeds': [GeneralDrive],
     'popsize', 'maxiter', 'nm_iter'}. Returns per problem {'drive', 'value' (mm/s at the
@@ -431,7 +432,7 @@ def optimise(params: MotorParams, problems: list[dict], budget: BoundBudget, log
         # the problems differ only in their frequency bounds: voltage range and slew are
         # the same, so one evaluation serves them all
         res = evaluate(params, drives, np.array(loads), lims[0], duration=b.opt_duration,
-                       measure_from=b.opt_measure_from)
+                       measure_from=b.opt_measure_from, friction=friction)
         out = {i: np.zeros(len(X)) for i, X in batch.items()}
         for (i, j), v in zip(owner, res.speed * 1e3, strict=True):
             out[i][j] = -v

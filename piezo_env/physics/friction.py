@@ -38,6 +38,9 @@ import numpy as np
 
 from .params import MotorParams
 
+__all__ = ["FrictionCoeffs", "SlipVelocityLaw", "CoulombLaw", "LuGreLaw", "StictionLaw", "LAWS",
+           "DEFAULT_FRICTION", "make_law"]
+
 
 class FrictionCoeffs(NamedTuple):
     """Per-motor friction coefficients, each (motors, 1)."""
@@ -270,6 +273,11 @@ class StictionLaw:
 
 LAWS = {"slip": SlipVelocityLaw, "coulomb": CoulombLaw, "lugre": LuGreLaw,
         "stiction": StictionLaw}
+
+DEFAULT_FRICTION = "stiction"
+"""The law used where none is named: it holds the load at rest (no creep) and meets the
+paper's load-speed lines with the calibrated set (docs/model.md#friction-laws); 'slip' is
+the paper's own law."""
 
 
 def make_law(name: str, params: MotorParams):

@@ -34,7 +34,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .element import LegFEM
-from .friction import FrictionCoeffs, make_law
+from .friction import DEFAULT_FRICTION, FrictionCoeffs, make_law
 from .params import GRAVITY, MotorParams
 from .reduction import DiscreteLeg, ReducedLeg, discretise, reduce_leg
 
@@ -127,7 +127,7 @@ class MotorTables:
     per-motor frequency). Build with :func:`motor_tables` (cached).
     """
 
-    def __init__(self, params: MotorParams, dt, friction: str = "slip"):
+    def __init__(self, params: MotorParams, dt, friction: str = DEFAULT_FRICTION):
         dts = np.atleast_1d(np.asarray(dt, dtype=float))
         if dts.ndim != 1 or dts.size == 0:
             raise ValueError(f"dt must be a step or a 1-D sequence of steps, got {dt!r}")
@@ -222,7 +222,7 @@ def _per_motor(name: str, value, n: int, lo: float, hi: float) -> np.ndarray:
 
 
 @lru_cache(maxsize=32)
-def motor_tables(params: MotorParams, dt, friction: str = "slip") -> MotorTables:
+def motor_tables(params: MotorParams, dt, friction: str = DEFAULT_FRICTION) -> MotorTables:
     """Cached :class:`MotorTables` for (params, dt, friction); dt: a step or a tuple [s].
 
     Built with one BLAS thread (a few ms): threaded BLAS on these small eigen- and

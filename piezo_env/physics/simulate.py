@@ -14,6 +14,7 @@ from typing import Literal
 import numpy as np
 
 from .drives import PeriodicDrive, Trapezoid, electrodes_to_channels
+from .friction import DEFAULT_FRICTION
 from .kernel import MotorState, StepOutputs, motor_tables
 from .params import MotorParams, resolve_params
 from .rollout import CHUNK_STEPS, rollout, voltage_chunks
@@ -89,7 +90,7 @@ def simulate(
     *,
     n_motors: int | None = None,
     direction: Literal["lift", "lower"] | None = None,
-    friction: str = "slip",
+    friction: str = DEFAULT_FRICTION,
     dt: float = DEFAULT_DT,
     record_every: int = 1,
     electrodes: Callable[[float], np.ndarray] | None = None,

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..physics.drives import PAPER_TRAPEZOID
 from ..physics.element import LegFEM
+from ..physics.friction import DEFAULT_FRICTION
 from ..physics.kernel import motor_tables
 from ..physics.params import MotorParams
 from ..physics.rollout import rollout
@@ -20,7 +21,7 @@ LOSS_FIELDS = {"electrical": "electrical_power", "damping": "damping_power",
 """Energy flows integrated over the measured steps: name -> recorded step output [W]."""
 
 
-def energy_balance(params: MotorParams, loads, *, direction="lift", friction="slip",
+def energy_balance(params: MotorParams, loads, *, direction="lift", friction=DEFAULT_FRICTION,
                    dt=DEFAULT_DT, warm_cycles=10, cycles=10, drive=PAPER_TRAPEZOID,
                    backend: str | None = None) -> dict:
     """Energy bookkeeping over ``cycles`` steady cycles (after ``warm_cycles``) [J], (M,).

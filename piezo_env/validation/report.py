@@ -127,9 +127,9 @@ def table_rows(r: dict) -> list[tuple[str, str, str, str, str]]:
          f(r["efficiency"]["4"], 100, "{:.2f}"), "'low'", "L0 v / P_el"),
         ("energy balance error, max [%]", na,
          f(max(abs(v) for v in r["energy_balance_rel_error"].values()), 100, "{:.2f}"), "0",
-         "slip/coulomb/lugre, 10 cycles; (in-out)/in"),
+         "stiction/slip/coulomb/lugre, 10 cycles; (in-out)/in"),
         ("calibration rms residual [mm/s]", na, f(r["calibration"]["rms_residual_mm_per_s"]),
-         na, "stored fit vs eq. 22/23 lines, 0-7 N"),
+         na, f"stored fit of the {r['friction_law']} law vs eq. 22/23 lines, 0-7 N"),
     ]
     return rows
 

@@ -10,6 +10,7 @@ import numpy as np
 from ..calibrate import PAPER_DATA
 from ..physics.drives import PAPER_TRAPEZOID
 from ..physics.element import LegFEM
+from ..physics.friction import DEFAULT_FRICTION
 from ..physics.params import TABLE1, calibrated_params, calibration_record
 from ..physics.reduction import reduce_leg
 from ..physics.simulate import DEFAULT_DT
@@ -61,7 +62,9 @@ def run_validation(plots_dir=None) -> dict:
 
     sets = {"raw": _motor_set(raw), "calibrated": _motor_set(cal)}
     energy = {}
-    for friction, direction, loads in (("slip", "lift", (0.0, 4.0)), ("slip", "lower", (0.0, 4.0)),
+    for friction, direction, loads in (("stiction", "lift", (0.0, 4.0)),
+                                       ("stiction", "lower", (0.0, 4.0)),
+                                       ("slip", "lift", (0.0, 4.0)), ("slip", "lower", (0.0, 4.0)),
                                        ("coulomb", "lift", (0.0, 4.0)),
                                        ("lugre", "lift", (0.0, 4.0))):
         eb = energy_balance(cal, loads, direction=direction, friction=friction)
@@ -70,6 +73,7 @@ def run_validation(plots_dir=None) -> dict:
 
     caps = {name: capacitances(p) for name, p in (("raw", raw), ("calibrated", cal))}
     rec = calibration_record()
+    fit = rec.get(DEFAULT_FRICTION, rec) if DEFAULT_FRICTION != "slip" else rec
     c = sets["calibrated"]
     result = {
         "f1_hz": f1,
@@ -134,9 +138,9 @@ def run_validation(plots_dir=None) -> dict:
         "power_note": "mean over 5 steady cycles at 0 and 4 N lifting; electrical = net "
                       "sum V I (reactive energy returned to the amplifier)",
         "energy_balance_rel_error": energy,
-        "calibration": {
-            "rms_residual_mm_per_s": rec["rms_residual_mm_per_s"],
-            "residuals_mm_per_s": rec["residuals_mm_per_s"],
+        "calibration": {  # the default law's fit (the slip fit is the record's top level)
+            "rms_residual_mm_per_s": fit["rms_residual_mm_per_s"],
+            "residuals_mm_per_s": fit["residuals_mm_per_s"],
             "data_source": PAPER_DATA.source,
             "dt_s": rec["dt_s"],
         },
@@ -146,7 +150,7 @@ def run_validation(plots_dir=None) -> dict:
             "raw": _params_dict(raw),
         },
         "physics_dt_s": DEFAULT_DT,
-        "friction_law": "slip",
+        "friction_law": DEFAULT_FRICTION,
     }
     if plots_dir is not None:
         result["figures"] = _plots(Path(plots_dir), free, loaded, window, sets)

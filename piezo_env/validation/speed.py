@@ -12,6 +12,7 @@ import dataclasses
 import numpy as np
 
 from ..physics.drives import PAPER_TRAPEZOID
+from ..physics.friction import DEFAULT_FRICTION
 from ..physics.params import MotorParams
 from ..physics.simulate import DEFAULT_DT, simulate
 
@@ -41,7 +42,7 @@ def eq23_text(load):
 
 
 def speed_sweep(params: MotorParams, direction: str, loads, *, dt=DEFAULT_DT,
-                cycles=SWEEP_CYCLES, friction="slip", drive=PAPER_TRAPEZOID):
+                cycles=SWEEP_CYCLES, friction=DEFAULT_FRICTION, drive=PAPER_TRAPEZOID):
     """One batched simulate over ``loads``; returns (SimResult, signed mean speed [m/s])."""
     d = dataclasses.replace(drive, direction=direction)
     res = simulate(params, d, load=np.asarray(loads, float), duration=cycles / d.frequency,
@@ -50,10 +51,11 @@ def speed_sweep(params: MotorParams, direction: str, loads, *, dt=DEFAULT_DT,
 
 
 def stall_load(params: MotorParams, loads, speeds, *, rounds=2, points=9,
-               dt=DEFAULT_DT) -> float | None:
+               dt=DEFAULT_DT, friction: str = DEFAULT_FRICTION) -> float | None:
     """Load [N] where the lifting speed crosses zero: bracket it in (loads, speeds), refine
     the bracket by batched simulation on ``points`` loads ``rounds`` times, then
-    interpolate linearly inside the last bracket. None when the sweep does not cross."""
+    interpolate linearly inside the last bracket. None when the sweep does not cross
+    (with stiction the speed stops at zero between the stall and the holding force)."""
     loads = np.asarray(loads, float)
     speeds = np.asarray(speeds, float)
     order = np.argsort(loads)
@@ -68,7 +70,7 @@ def stall_load(params: MotorParams, loads, speeds, *, rounds=2, points=9,
             s_lo, s_hi = speeds[i - 1], speeds[i]
             return float(lo + (hi - lo) * s_lo / (s_lo - s_hi))
         loads = np.linspace(lo, hi, points)
-        _, speeds = speed_sweep(params, "lift", loads, dt=dt)
+        _, speeds = speed_sweep(params, "lift", loads, dt=dt, friction=friction)
     return None  # pragma: no cover
 
 

@@ -140,11 +140,11 @@ def _reference_case() -> list[dict]:
               "nm_iter": 6},
              {"space": four_hi, "load": 4.0, "seeds": [slow], "popsize": 8, "maxiter": 2,
               "nm_iter": 6}]
-    out = bd.optimise(P, probs, b, log=lambda *a: None)
+    out = bd.optimise(P, probs, b, log=lambda *a: None, friction="slip")  # the reference's law
     probs_t = [{"space": table, "load": 0.0,
                 "seeds": [bd.resample(out[0]["drive"], "table", 8)],
                 "popsize": 8, "maxiter": 2, "nm_iter": 6}]
-    out += bd.optimise(P, probs_t, b, log=lambda *a: None)
+    out += bd.optimise(P, probs_t, b, log=lambda *a: None, friction="slip")
     return [{**r, "drive": r["drive"].to_dict()} for r in out]
 
 

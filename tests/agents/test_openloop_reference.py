@@ -43,7 +43,8 @@ def _assert_same(got, want, where: str = "") -> None:
 
 def test_quick_lift_sweep_finds_the_reference_drives():
     want = json.loads(str(REF["baseline_lift_drives"]))
-    s = bl.SweepSettings(loads=LOADS, direction="lift", budget=bl.Budget.quick())
+    s = bl.SweepSettings(loads=LOADS, direction="lift", budget=bl.Budget.quick(),
+                         friction="slip")  # the reference was written under the slip law
     data = bl.compute_sweep(calibrated_params(), s, log=lambda *a: None)
     assert list(data["baselines"]) == list(bl.BASELINES) == list(want)
     got = {name: [r["drive"] for r in rows] for name, rows in data["baselines"].items()}

@@ -355,11 +355,12 @@ def test_run_validation_report(tmp_path):
 
 def test_stall_speed_changes_sign_at_reported_load():
     """The reported stall load is a zero of the simulated lifting speed: 0.1 N below it
-    the rod still rises, 0.1 N above it slides down (calibrated set)."""
+    the rod still rises, 0.1 N above it slides down (calibrated set, slip law: with
+    stiction the rod stops instead of sliding back)."""
     from piezo_env.validate import stall_load
 
     loads = (6.0, 7.0, 8.0, 9.0)
-    s = stall_load(CAL, loads, _speeds(CAL, "lift", loads))
+    s = stall_load(CAL, loads, _speeds(CAL, "lift", loads), friction="slip")
     v = _speeds(CAL, "lift", (s - 0.1, s + 0.1))
     assert v[0] > 0.0 > v[1], (s, v)
 

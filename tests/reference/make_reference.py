@@ -28,15 +28,17 @@ OUT = Path(__file__).with_name("reference.npz")
 SEEDS = (0, 1, 2)
 LOADS = (0.0, 2.0, 4.0, 6.0)
 
+# the reference was written when 'slip' was the default law: every case names its law
 ENV_CASES = {
-    "channels": dict(kwargs={}, steps=120),
-    "electrodes": dict(kwargs={"action_mode": "electrodes"}, steps=120),
-    "waveform": dict(kwargs={"action_mode": "waveform"}, steps=12),
-    "randomized": dict(kwargs={"randomize": True, "position_noise": 2e-9}, steps=120),
+    "channels": dict(kwargs={"friction": "slip"}, steps=120),
+    "electrodes": dict(kwargs={"action_mode": "electrodes", "friction": "slip"}, steps=120),
+    "waveform": dict(kwargs={"action_mode": "waveform", "friction": "slip"}, steps=12),
+    "randomized": dict(kwargs={"randomize": True, "position_noise": 2e-9, "friction": "slip"},
+                       steps=120),
     "coulomb": dict(kwargs={"friction": "coulomb"}, steps=80),
     "lugre": dict(kwargs={"friction": "lugre"}, steps=80),
     "full_lower": dict(kwargs={"observe": "full", "observe_load": True, "direction": "lower",
-                               "load": 3.0}, steps=80),
+                               "load": 3.0, "friction": "slip"}, steps=80),
 }
 
 
@@ -85,7 +87,8 @@ def simulate_cases() -> dict[str, np.ndarray]:
         ph = 2 * np.pi * 1200.0 * t + np.arange(8) * np.pi / 4
         return amp * (1.0 + np.sin(ph))
 
-    res = simulate(load=[1.0, 5.0], duration=0.003, electrodes=electrodes, direction="lower")
+    res = simulate(load=[1.0, 5.0], duration=0.003, electrodes=electrodes, direction="lower",
+                   friction="slip")
     out["sim_func_t"] = res.t
     for name, arr in res.outputs._asdict().items():
         out[f"sim_func_{name}"] = np.asarray(arr)
@@ -106,7 +109,8 @@ def baseline_cases() -> dict[str, np.ndarray]:
     params = calibrated_params()
     out = {}
     for d in ("lift", "lower"):
-        s = bl.SweepSettings(loads=LOADS, direction=d, budget=bl.Budget.quick())
+        s = bl.SweepSettings(loads=LOADS, direction=d, budget=bl.Budget.quick(),
+                             friction="slip")
         data = bl.compute_sweep(params, s, log=lambda *a: None)
         names = list(bl.BASELINES)
         drives = {n: [r["drive"] for r in data["baselines"][n]] for n in names}
