@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test test-slow lint validate bench demo reproduce bound clean
+.PHONY: setup test test-slow lint validate bench demo reproduce reproduce-closedloop bound clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -54,6 +54,31 @@ reproduce: $(STAMP)
 	$(BIN)/piezo-eval $(foreach s,$(REPRO_SEEDS),runs/reproduce/lift_seed$(s)) \
 	  runs/reproduce/lower_seed0 --loads 0:7:8 --direction both --seeds 2 --out results
 	$(BIN)/python -m agents.evaluation.analysis results
+
+# The learned closed-loop controllers: three training seeds of configs/ppo_position.yaml and
+# one of configs/ppo_tracking.yaml, and their evaluation against the tuned PMD baselines
+# and the jog heuristic on the fixed held-out sets (docs/closedloop.md); the results (CSV,
+# JSON, figures) go to results/closedloop/. About 25 min on 2 cores.
+# CL_TRAIN_ARGS adds piezo-train options to every training (a quick check:
+# make reproduce-closedloop CL_TRAIN_ARGS="--set total_timesteps=20000" CL_RUNS=runs/clq
+# CL_RESULTS=runs/clq/results).
+CL_SEEDS ?= 0 1 2
+CL_TRACK_SEEDS ?= 0
+CL_RUNS ?= runs/closedloop
+CL_RESULTS ?= results/closedloop
+CL_TRAIN_ARGS ?=
+reproduce-closedloop: $(STAMP)
+	rm -rf $(CL_RUNS)
+	for s in $(CL_SEEDS); do \
+	  $(BIN)/piezo-train --config configs/ppo_position.yaml --set seed=$$s $(CL_TRAIN_ARGS) \
+	    --out $(CL_RUNS)/position_seed$$s || exit 1; \
+	done
+	for s in $(CL_TRACK_SEEDS); do \
+	  $(BIN)/piezo-train --config configs/ppo_tracking.yaml --set seed=$$s $(CL_TRAIN_ARGS) \
+	    --out $(CL_RUNS)/tracking_seed$$s || exit 1; \
+	done
+	$(BIN)/piezo-eval $(foreach s,$(CL_SEEDS),$(CL_RUNS)/position_seed$(s)) \
+	  $(foreach s,$(CL_TRACK_SEEDS),$(CL_RUNS)/tracking_seed$(s)) --out $(CL_RESULTS)
 
 # The speed ceiling of any open-loop drive under the driver limits (evidence on the targets):
 # the free-tip ceiling estimate and a direct optimisation of four independent channel

@@ -158,6 +158,10 @@ def learned_policy(pr: PolicyRun) -> Callable[[np.ndarray], np.ndarray]:
     from agents.rl.checkpoints import load_model, load_vecnormalize
     from piezo_env.sb3 import make_sb3_vec_env
 
+    if pr.cfg.torch_threads > 0:  # as in training: a small net gains nothing from more
+        import torch
+
+        torch.set_num_threads(pr.cfg.torch_threads)
     if pr.model is None:
         pr.model = load_model(pr.model_path, device="cpu")
     model = pr.model
