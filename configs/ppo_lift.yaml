@@ -12,7 +12,10 @@
 # 0 N (0.89-0.95 x) and one seed's stall load below the tuned trapezoid's; lowering
 # 0.96-0.99 x tuned (this config: 0.96-0.99 x).
 env_id: PiezoLegs-v0
+# friction: slip, the paper's slip-velocity law, under which results/ were produced (the
+# default law is now 'stiction', which also holds the load at rest).
 env:
+  friction: slip
   direction: lift
   load_range: [0.0, 6.0]
   observe_load: true
