@@ -287,7 +287,11 @@ def _scratch_size(r2, ny, n_p, n_out):
             + 6 * 2 * N_LEGS + n_out)
 
 
-@nb.njit(cache=True)
+# _motor and the two kernels are compiled without numba's reference counting (_nrt=False):
+# with it, every array argument costs an atomic increment and decrement per motor (~1.2 us
+# per motor and call, more than two steps' arithmetic). So nothing in them allocates: the
+# scratch comes from ``buf`` (run() allocates it, _buf_size long, one per thread).
+@nb.njit(cache=True, _nrt=False)
 def _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
            legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
            o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
@@ -386,7 +390,7 @@ def _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale
     zc = muc / s0b if stateful else 0.0
     ke = kb + s0b * dt
     # stick solve: the four nodes (s, f) of each leg, its two slopes, 16 breakpoints
-    stk = np.empty(14 * N_LEGS if stick else 0)
+    stk = _take(buf, buf.shape[0] - 14 * N_LEGS, 14 * N_LEGS)  # (the end of buf)
     # scratch
     Yf = _take(buf, at, N_LEGS * ny)
     Y = Yf.reshape((ny, N_LEGS))  # the map's outputs, legs side by side: y[l] = Y[:, l]
@@ -704,7 +708,8 @@ def _buf_size(MT, tf, ti):
     # the kernel's scratch, with room for the law's constants (at most all of tf)
     r2 = 2 * ti[4]
     MI = MT.view(np.int64)
-    return _scratch_size(r2, MI[0], tf.shape[0], N_OUT) + N_LEGS * (MI[1] - r2)
+    # (+ the stick solve's 14 per leg at the end)
+    return _scratch_size(r2, MI[0], tf.shape[0], N_OUT) + N_LEGS * (MI[1] - r2 + 14)
 
 
 @nb.njit(cache=True, inline="always")
@@ -718,38 +723,38 @@ def _unpack(TB):
 # views): sc (8, M) = rod x, rod v, damping power at the end, energy, then the electrical,
 # mechanical, friction and damping powers; pl (4, M, 4) = tip velocity, normal, friction,
 # slip; qc (2, M, 8) = charge, current; ft (2, M, 4, 2) = forces, tip.
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _run_serial(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                 legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
-                o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every):
+                o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, bufs):
     MT, tf, ti = _unpack(TB)
     _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs)
-    buf = np.empty(_buf_size(MT, tf, ti))
-    o_pow = sc[4:]
+    buf = bufs[0]
+    o_x, o_v, o_pdamp, energy, o_pow = sc[0], sc[1], sc[2], sc[3], sc[4:]
+    o_slip, o_charge, o_cur, o_forces, o_tip = pl[3], qc[0], qc[1], ft[0], ft[1]
     for i in range(rod_x.shape[0]):
         _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
-               o_legs, sc[0], sc[1], o_fz, pl[3], qc[0], ft[0], sc[2],
-               ft[1], qc[1], pl, o_pow, sc[3], rec, rec_off, rec_every, buf)
+               o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
+               o_tip, o_cur, pl, o_pow, energy, rec, rec_off, rec_every, buf)
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, _nrt=False)
 def _run_parallel(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                   legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
-                  o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, chunk,
+                  o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, bufs, chunk,
                   n_workers, nxt):
     MT, tf, ti = _unpack(TB)
     _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs)
     m = rod_x.shape[0]
-    n_buf = _buf_size(MT, tf, ti)
     o_x, o_v, o_pdamp, energy, o_pow = sc[0], sc[1], sc[2], sc[3], sc[4:]
     o_slip, o_charge, o_cur, o_forces, o_tip = pl[3], qc[0], qc[1], ft[0], ft[1]
     # each worker takes chunks of motors from the shared counter nxt (the caller's, zero)
     # until none are left: a thread slowed by other work on its core takes fewer (motors
     # are independent, so which thread runs a motor does not change its result)
     nxt_addr = nxt.ctypes.data
-    for _ in nb.prange(n_workers):
-        buf = np.empty(n_buf)
+    for t in nb.prange(n_workers):
+        buf = bufs[t]
         i0 = _fetch_add(nxt_addr, chunk)
         while i0 < m:
             for i in range(i0, min(i0 + chunk, m)):
@@ -764,7 +769,7 @@ def _run_parallel(TB, volts, rate, load, preload, mass, slope, mu_max, scale, ac
 class _Prepared:
     """The tables' arrays as the kernel takes them (one per tables, made once)."""
 
-    __slots__ = ("MT", "tf", "ti", "tb", "piecewise", "r2", "zero_rates")
+    __slots__ = ("MT", "tf", "ti", "tb", "n_buf", "piecewise", "r2", "zero_rates")
 
     def __init__(self, tables: MotorTables):
         self.MT = _modal_table(np.asarray(tables.W, float), np.asarray(tables.E, float))
@@ -782,6 +787,7 @@ class _Prepared:
         self.r2 = 2 * tables.r
         self.zero_rates: dict[int, np.ndarray] = {}
         self.tb = _pack(self.MT, self.tf, self.ti)  # what the kernel takes: one argument
+        self.n_buf = _buf_size(self.MT, self.tf, self.ti)  # the kernel's scratch per thread
 
 
 def _modal_table(W, E) -> np.ndarray:
@@ -901,12 +907,13 @@ def run(
             state.slip, state.charge, state.forces, state.damping_power,
             legs, fz, sc, pl, qc, ft, rec, rec_off, int(record_every))
     if m < PARALLEL_MIN_MOTORS or m * n_steps < PARALLEL_MIN_WORK or not _PARALLEL["ok"]:
-        _run_serial(*args)
+        _run_serial(*args, e((1, pr.n_buf)))
     else:
         with _PARALLEL_LOCK:
             _PARALLEL["used"] = True
             n_workers = nb.get_num_threads()
-            _run_parallel(*args, max(1, min(PARALLEL_CHUNK, m // (4 * n_workers))), n_workers,
+            _run_parallel(*args, e((n_workers, pr.n_buf)),
+                          max(1, min(PARALLEL_CHUNK, m // (4 * n_workers))), n_workers,
                           np.zeros(1, np.int64))
     # (rows by index, not unpacked; tuple.__new__, not the named tuples' constructors: a
     # few hundred ns each on the single env's path)
