@@ -84,7 +84,7 @@ reproduce-closedloop: $(STAMP)
 # the free-tip ceiling estimate and a direct optimisation of four independent channel
 # waveforms. About 5 min on 2 cores.
 bound: $(STAMP)
-	$(BIN)/python -m agents.studies.bound --json results/bound.json
+	$(BIN)/python -m agents.studies.bound --friction slip --json results/bound.json
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache

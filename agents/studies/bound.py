@@ -53,7 +53,7 @@ from agents.openloop import baselines as bl
 from agents.openloop.optimise import Method, Search, run_searches
 from piezo_env.physics import DEFAULT_DT, LegFEM, MotorParams, reduce_leg
 from piezo_env.physics.driver import limit_targets
-from piezo_env.physics.friction import DEFAULT_FRICTION
+from piezo_env.physics.friction import DEFAULT_FRICTION, LAWS
 
 __all__ = ["LOADS", "DIRECTION", "TARGET_RATIO", "SENSITIVITY_MAX_FREQUENCY", "FINE_SAMPLES",
     "SLEW_FULL", "FIT_SAMPLES", "default_limits", "default_params", "tip_gain",
@@ -478,10 +478,12 @@ def describe(params: MotorParams, drive: GeneralDrive, limits: bl.DriverLimits,
 
 
 def tip_check(params: MotorParams, drives: list[GeneralDrive], loads, limits, v_kin: float,
-              duration: float = 0.02, dt: float = DEFAULT_DT) -> list[dict]:
+              duration: float = 0.02, dt: float = DEFAULT_DT,
+              friction: str = DEFAULT_FRICTION) -> list[dict]:
     """Recorded runs: peak tip transverse velocity and peak rod velocity over the second
     half, against the free-tip ceiling (mm/s)."""
-    res = evaluate(params, drives, loads, limits, duration=duration, dt=dt, record=True)
+    res = evaluate(params, drives, loads, limits, duration=duration, dt=dt, record=True,
+                   friction=friction)
     half = res.t.size // 2
     vt = np.diff(res.tip[half:, :, :, 1], axis=0) / dt  # (T, M, 4)
     vr = np.diff(res.rod_x[half:], axis=0) / dt  # (T, M)
@@ -498,13 +500,14 @@ SWEEP_LOADS = tuple(float(x) for x in range(8))
 """Loads of the baselines' sweep [N]: piezo-eval's default 0:7:8, so that its cache serves."""
 
 
-def tuned_baselines(params: MotorParams, loads=LOADS, log=print) -> dict:
+def tuned_baselines(params: MotorParams, loads=LOADS, log=print,
+                    friction: str = DEFAULT_FRICTION) -> dict:
     """The baselines' lifting sweep (at SWEEP_LOADS when every load is among them, so that
     piezo-eval's cache under runs/baseline_cache serves), rows restricted to ``loads``."""
     loads = [float(x) for x in loads]
     grid = SWEEP_LOADS if all(x in SWEEP_LOADS for x in loads) else tuple(loads)
-    data = bl.baseline_sweep(params, bl.SweepSettings(loads=grid, direction=DIRECTION),
-                             log=log)
+    settings = bl.SweepSettings(loads=grid, direction=DIRECTION, friction=friction)
+    data = bl.baseline_sweep(params, settings, log=log)
     idx = [grid.index(x) for x in loads]
     return {**data, "baselines": {name: [rows[i] for i in idx]
                                   for name, rows in data["baselines"].items()}}
@@ -512,7 +515,7 @@ def tuned_baselines(params: MotorParams, loads=LOADS, log=print) -> dict:
 
 def study(budget: BoundBudget, params: MotorParams | None = None,
           limits: bl.DriverLimits | None = None, loads=LOADS, log=print,
-          sensitivity: bool = True) -> dict:
+          sensitivity: bool = True, friction: str = DEFAULT_FRICTION) -> dict:
     """Analytic bounds, the general-drive optimisation per load, the sensitivity row."""
     t_start = time.time()
     params = params or default_params()
@@ -520,7 +523,7 @@ def study(budget: BoundBudget, params: MotorParams | None = None,
     loads = [float(x) for x in loads]
     analytic = analytic_bounds(params, limits, loads)
     v_kin = analytic["free_tip_ceiling_mm_s"] * 1e-3
-    base = tuned_baselines(params, loads, log=log)
+    base = tuned_baselines(params, loads, log=log, friction=friction)
     specs = {name: [bl.DriveSpec.from_dict(r["drive"]) for r in rows]
              for name, rows in base["baselines"].items()}
     base_speed = {name: [r["speed_mm_s"] for r in rows] for name, rows in base["baselines"].items()}
@@ -546,7 +549,7 @@ def study(budget: BoundBudget, params: MotorParams | None = None,
         probs += [{"space": f_space_hi, "load": L, "seeds": seeds_for(i, "fourier", H),
                    "popsize": b.fourier_pop, "maxiter": b.sens_maxiter,
                    "nm_iter": b.sens_nm_iter} for i, L in enumerate(loads)]
-    four = optimise(params, probs, b, log, "fourier")
+    four = optimise(params, probs, b, log, "fourier", friction=friction)
     f_main, f_hi = four[:len(loads)], four[len(loads):]
     # table stage: started from the Fourier optima (every load's) and the tuned seeds
     probs_t = []
@@ -556,7 +559,7 @@ def study(budget: BoundBudget, params: MotorParams | None = None,
         sd += [resample(f_main[j]["drive"], "table", K) for j in range(len(loads)) if j != i]
         probs_t.append({"space": t_space, "load": L, "seeds": sd, "popsize": b.table_pop,
                         "maxiter": b.table_maxiter, "nm_iter": b.table_nm_iter})
-    tab = optimise(params, probs_t, b, log, "table")
+    tab = optimise(params, probs_t, b, log, "table", friction=friction)
     # final choice per load at the env's evaluation settings
     exact = {name: [from_spec(s, limits) for s in specs[name]]
              for name in ("paper", "tuned", "optimised")}
@@ -571,7 +574,7 @@ def study(budget: BoundBudget, params: MotorParams | None = None,
     all_c = cands + hi_cands + exact["paper"][:1]
     flat = [(i, c) for i in range(len(loads)) for c in range(len(all_c))]
     res = evaluate(params, [all_c[c] for _, c in flat],
-                   np.array([loads[i] for i, _ in flat]), limits)
+                   np.array([loads[i] for i, _ in flat]), limits, friction=friction)
     sp = res.speed.reshape(len(loads), len(all_c)) * 1e3
     use = (res.peak_slew / limits.slew_rate(params)).reshape(len(loads), len(all_c))
     nc = len(cands)
@@ -603,7 +606,8 @@ def study(budget: BoundBudget, params: MotorParams | None = None,
             **{k: v for k, v in analytic["rows"][i].items() if k != "load_n"},
         }
         rows.append(row)
-    checks = tip_check(params, best_drives + best_hi_drives, np.array(loads * 2), limits, v_kin)
+    checks = tip_check(params, best_drives + best_hi_drives, np.array(loads * 2), limits, v_kin,
+                       friction=friction)
     for i, row in enumerate(rows):
         row["tip_check"] = checks[i]
         row["tip_check_5000hz"] = checks[len(loads) + i]
@@ -665,8 +669,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     ap.add_argument("--budget", default="small", choices=["small", "full", "tiny"])
+    ap.add_argument("--friction", default=DEFAULT_FRICTION, choices=sorted(LAWS),
+                    help="contact friction law (default: %(default)s)")
     a = ap.parse_args(argv)
-    out = study(BoundBudget.named(a.budget))
+    out = study(BoundBudget.named(a.budget), friction=a.friction)
     print(format_table(out))
     for L, d in zip(out["loads"], out["descriptions"], strict=True):
         slew = np.round(d["fraction_at_slew_limit"], 2)
