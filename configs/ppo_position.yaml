@@ -10,8 +10,10 @@
 # * the same with gae_lambda 0.99 and gSDE (sde_sample_freq 16, log_std_init -2.5): flat
 #   (-2840 -> -2980 at 0.33 M).
 # * this config (8x more gradient steps per rollout: n_epochs 10, batch 1024; gamma 0.99,
-#   a 10 ms horizon): -2850 -> -1990 at 1 M; on the held-out set every move ends within
-#   0.6-3.3 um of its target (worst 4.2 um, none inside 10 nm yet).
+#   a 10 ms horizon): -2850 -> -1990 at 1 M (every held-out move ends within 0.6-3.3 um,
+#   none inside 10 nm), -1180 at 2.3 M (resumed to 2.5 M): 5 of the 32 held-out moves
+#   settle within 10 nm, median final error 169 nm, worst 2.4 um, worst overshoot 1.0 um
+#   (tuned PMD on the same physics: 24 of 32, 40 nm, 6.0 um); still improving at 2.5 M.
 # One action's effect on the error is tiny (<= 0.9 um per 100 us against moves of up to
 # 200 um), so the critic has to resolve small differences: more optimisation per sample
 # helped where longer horizons and correlated exploration did not.
