@@ -34,9 +34,12 @@ def make_vec_env(cfg: TrainConfig, n_envs: int, seed: int | None, **overrides: A
     from stable_baselines3.common.vec_env import VecMonitor
 
     from piezo_env.sb3 import make_sb3_vec_env
+    from piezo_env.tasks import TASKS
 
     kw = resolve.env_kwargs(cfg, **overrides)
-    keys = ("rod_speed_mps", "electrical_power_w", "reward_speed", "time_s")
+    task_keys = TASKS[resolve.env_config(cfg, **overrides).task].step_info_keys
+    keys = tuple(k for k in ("rod_speed_mps", "electrical_power_w", "reward_speed", "time_s")
+                 if k in task_keys)  # what the logs and the evaluation read, where given
     venv = make_sb3_vec_env(n_envs, seed=seed, info_keys=keys, **kw)
     return VecMonitor(venv)
 

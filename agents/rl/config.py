@@ -32,7 +32,7 @@ from typing import Any, Literal
 
 import yaml
 
-ENV_IDS = ("PiezoLegs-v0", "PiezoLegsWaveform-v0")
+ENV_IDS = ("PiezoLegs-v0", "PiezoLegsWaveform-v0", "PiezoLegsPosition-v0", "PiezoLegsSpeed-v0")
 CONFIG_FILE = "config.yaml"
 """Name of the resolved config inside a run directory."""
 SEED_MAX = 2**32 - 1
@@ -130,8 +130,10 @@ class EvalConfig:
 class TrainConfig:
     """One PPO training run."""
 
-    env_id: Literal["PiezoLegs-v0", "PiezoLegsWaveform-v0"] = "PiezoLegs-v0"
-    """Gymnasium id: 'PiezoLegs-v0' (channels, 25 us control) or 'PiezoLegsWaveform-v0'
+    env_id: Literal["PiezoLegs-v0", "PiezoLegsWaveform-v0", "PiezoLegsPosition-v0",
+                    "PiezoLegsSpeed-v0"] = "PiezoLegs-v0"
+    """Gymnasium id: 'PiezoLegs-v0' (channels, 25 us control), 'PiezoLegsPosition-v0' or
+    'PiezoLegsSpeed-v0' (closed-loop positioning and speed tracking) or 'PiezoLegsWaveform-v0'
     (one waveform table and frequency per drive cycle)."""
     env: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of the env (keys of piezo_env.config.PiezoLegsConfig)."""
