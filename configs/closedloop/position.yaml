@@ -3,19 +3,19 @@
 task: position
 controller: PMDController
 gains:
-  kp: 6143.257574174254
-  ki: 7156608.9424207825
-  kd: 0.3211881427859033
+  kp: 1932.1056418715423
+  ki: 1939158.8923908449
+  kd: 0.6922057318636391
   d_filter: 0.0
   integral_limit: 0.008
-  integral_zone: 1.0040949480166247e-06
+  integral_zone: 5.226652303673762e-06
   v_max: 0.01
-  a_max: 53.46889216338512
-  fine_window: 2.3548182356355978e-08
-  v_fine: 0.00015795656042845527
+  a_max: 130.31980460296296
+  fine_window: 2.7181933786593215e-06
+  v_fine: 0.0010638537874994552
   deadband: 0.0
   microstep_length: 4.7e-10
-objective: 0.064818713437136
+objective: 0.021457460156391328
 untuned_gains:
   kp: 200.0
   ki: 2000.0
@@ -29,11 +29,11 @@ untuned_gains:
   v_fine: 5.0e-05
   deadband: 0.0
   microstep_length: 4.7e-10
-untuned_objective: 0.1559096024391917
+untuned_objective: 0.13839774090030088
 tuned_on:
   env_id: PiezoLegsPosition-v0
   env_kwargs: {}
-  friction: slip
+  friction: stiction
   microstep_table: delta
   episode_duration: 0.08
   tolerance: 1.0e-08
@@ -97,7 +97,7 @@ tuned_on:
     - 5.0e-05
   evaluations: 911
   batches: 27
-  seconds: 217.7
+  seconds: 104.6
 jog:
   jog_window: 2.0e-06
   tolerance: 5.0e-09

@@ -3,16 +3,16 @@
 task: tracking
 controller: PMDSpeedController
 gains:
-  kp: 1.6591571947632828
-  ki: 1443.7518370565756
+  kp: 1.0672123525739934
+  ki: 1334.7555122354554
   kd: 0.0
   d_filter: 0.0
-  ff: 0.48328261317780186
+  ff: 0.3865371375059312
   integral_limit: 0.005
   v_max: 0.01
   accel: 0.0
   microstep_length: 4.7e-10
-objective: 0.0004558228537407857
+objective: 0.0004627014048329102
 untuned_gains:
   kp: 0.5
   ki: 200.0
@@ -23,11 +23,11 @@ untuned_gains:
   v_max: 0.01
   accel: 0.0
   microstep_length: 4.7e-10
-untuned_objective: 0.0007151852951951615
+untuned_objective: 0.0006807845569272157
 tuned_on:
   env_id: PiezoLegsSpeed-v0
   env_kwargs: {}
-  friction: slip
+  friction: stiction
   microstep_table: delta
   episode_duration: 0.1
   tolerance: 1.0e-08
@@ -63,4 +63,4 @@ tuned_on:
     - 2.0
   evaluations: 391
   batches: 27
-  seconds: 110.4
+  seconds: 24.2
