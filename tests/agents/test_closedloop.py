@@ -238,7 +238,9 @@ def test_speed_mode_feeds_the_reference_forward_and_integrates_the_error():
 
 def test_batched_evaluation_returns_the_metrics_of_every_case():
     cases = [MoveCase(1e-6, 0.0), MoveCase(-1e-6, 2.0), MoveCase(5e-6, 6.0)]
-    res = run_cases(PMDController(), "PiezoLegsPosition-v0", cases,
+    from agents.closedloop.tuning import baseline
+
+    res = run_cases(baseline("position"), "PiezoLegsPosition-v0", cases,
                     env_kwargs={"episode_duration": 0.005}, record=True)
     assert len(res.rows) == len(cases)
     for row, c in zip(res.rows, cases, strict=True):
@@ -247,7 +249,7 @@ def test_batched_evaluation_returns_the_metrics_of_every_case():
             assert k in row and not math.isnan(row[k])
         assert row["direction"] == ("lift" if c.move > 0 else "lower")
     assert res.trace["position_m"].shape == (50, 3)
-    # the unloaded 1 um move gets most of the way within 5 ms
+    # the tuned loop takes the unloaded 1 um move most of the way within 5 ms
     assert res.rows[0]["final_error_m"] < 0.5e-6
     # a callable policy runs through the same path: rate 0 leaves the unloaded rod put
     zero = run_cases(lambda obs: np.zeros((obs.shape[0], 1)), "PiezoLegsPosition-v0",
