@@ -1,12 +1,15 @@
 """Physics backends side by side: numpy (reference) and numba (compiled), same run.
 
-Run: python benchmarks/bench_backends.py [--json PATH] [--seconds S]. Prints three tables;
-no assertions. Set OPENBLAS_NUM_THREADS=1 for the numpy rows (its small matrix products
-lose to threaded BLAS on a shared machine); numba uses its default thread count.
+Run: python benchmarks/bench_backends.py [--json PATH] [--seconds S] [--repeats R]. Prints
+three tables; no assertions. Set OPENBLAS_NUM_THREADS=1 for the numpy rows (its small
+matrix products lose to threaded BLAS on a shared machine); numba uses its default thread
+count. The two backends are measured in turn (numpy, numba, numpy, ...) for ``--repeats``
+rounds and the best round counts (on a shared machine, the least disturbed one).
 
 * simulate-style runs: the paper trapezoid through ``backend.run`` in chunks of
-  ``CHUNK_STEPS`` steps (as :func:`~piezo_env.physics.simulate.simulate`), 1 and 1024
-  motors: simulated seconds per wall second (and x motors);
+  ``CHUNK_STEPS`` steps (as :func:`~piezo_env.physics.simulate.simulate`), 1, 64, 256 and
+  1024 motors, the default friction law, slip and LuGre: simulated seconds per wall second
+  (and x motors), us per motor-step, and numba / numpy;
 * the single env ``gym.make('PiezoLegs-v0', backend=...)``: env steps per second;
 * start-up of a fresh process: import, ``gym.make``, reset and the first step (one motor,
   the serial kernel), then the first 1024-motor run (the parallel kernel), with an empty
@@ -34,8 +37,9 @@ from piezo_env.physics.params import calibrated_params
 from piezo_env.physics.rollout import CHUNK_STEPS
 
 
-def bench_run(backend: str, n_motors: int, sim_time: float, friction: str = DEFAULT_FRICTION,
-              dt: float = DEFAULT_DT) -> dict:
+def _run_case(backend: str, n_motors: int, sim_time: float, friction: str = DEFAULT_FRICTION,
+              dt: float = DEFAULT_DT):
+    """(a callable timing one run of sim_time, its row without the timing)."""
     be = get_backend(backend)
     model = motor_tables(calibrated_params(), dt, friction)
     cond = model.conditions(n_motors, load=np.linspace(0, 6, n_motors))
@@ -46,39 +50,69 @@ def bench_run(backend: str, n_motors: int, sim_time: float, friction: str = DEFA
                                                    (min(CHUNK_STEPS, n - k) + 1, n_motors, 8)))
               for k in range(0, n, CHUNK_STEPS)]
     be.run(model, state, chunks[0][:3], cond)  # compiled (or loaded) before timing
-    t0 = time.perf_counter()
-    for v in chunks:
-        state = be.run(model, state, v, cond).state
-    wall = time.perf_counter() - t0
-    return {"backend": backend, "n_motors": n_motors, "friction": friction, "steps": n,
-            "wall_s": wall, "sim_s_per_wall_s": sim_time / wall,
-            "motor_sim_s_per_wall_s": n_motors * sim_time / wall,
-            "us_per_step": wall / n * 1e6}
+
+    def timed():
+        st = state
+        t0 = time.perf_counter()
+        for v in chunks:
+            st = be.run(model, st, v, cond).state
+        return time.perf_counter() - t0
+
+    return timed, {"backend": backend, "n_motors": n_motors, "friction": friction,
+                   "steps": n, "sim_s": sim_time}
 
 
-def bench_env(backend: str, seconds: float) -> dict:
+def bench_runs(n_motors: int, sim_time: float, friction: str, repeats: int) -> list[dict]:
+    """The numpy and numba rows of one case (numba: 10 x the simulated time), in turn for
+    ``repeats`` rounds, best round each."""
+    cases = [_run_case(b, n_motors, sim_time if b == "numpy" else 10 * sim_time, friction)
+             for b in ("numpy", "numba")]
+    best = [float("inf")] * len(cases)
+    for _ in range(repeats):
+        for k, (timed, _) in enumerate(cases):
+            best[k] = min(best[k], timed())
+    rows = []
+    for wall, (_, row) in zip(best, cases, strict=True):
+        n, sim = row["steps"], row["sim_s"]
+        rows.append(dict(row, wall_s=wall, sim_s_per_wall_s=sim / wall,
+                         motor_sim_s_per_wall_s=n_motors * sim / wall,
+                         us_per_step=wall / n * 1e6,
+                         us_per_motor_step=wall / n / n_motors * 1e6))
+    return rows
+
+
+def bench_envs(seconds: float, repeats: int) -> list[dict]:
+    """The single env on numpy and numba in turn, ``repeats`` rounds of seconds / repeats
+    each; the best round counts."""
     import gymnasium as gym
 
     import piezo_env  # noqa: F401
 
-    env = gym.make("PiezoLegs-v0", backend=backend)
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    acts = [env.action_space.sample() for _ in range(1024)]
-    for a in acts[:50]:
-        env.step(a)
-    n, t0 = 0, time.perf_counter()
-    while True:
-        for _ in range(256):
-            _, _, te, tr, _ = env.step(acts[n & 1023])
-            n += 1
-            if te or tr:
-                env.reset()
-        wall = time.perf_counter() - t0
-        if wall >= seconds:
-            break
-    env.close()
-    return {"backend": backend, "steps_per_s": n / wall, "us_per_step": wall / n * 1e6}
+    envs, acts = {}, {}
+    for b in ("numpy", "numba"):
+        env = envs[b] = gym.make("PiezoLegs-v0", backend=b)
+        env.reset(seed=0)
+        env.action_space.seed(0)
+        acts[b] = [env.action_space.sample() for _ in range(1024)]
+        for a in acts[b][:50]:
+            env.step(a)
+    best = dict.fromkeys(envs, 0.0)
+    for _ in range(repeats):
+        for b, env in envs.items():
+            n, t0 = 0, time.perf_counter()
+            while True:
+                for _ in range(256):
+                    _, _, te, tr, _ = env.step(acts[b][n & 1023])
+                    n += 1
+                    if te or tr:
+                        env.reset()
+                wall = time.perf_counter() - t0
+                if wall >= seconds / repeats:
+                    break
+            best[b] = max(best[b], n / wall)
+    for env in envs.values():
+        env.close()
+    return [{"backend": b, "steps_per_s": r, "us_per_step": 1e6 / r} for b, r in best.items()]
 
 
 _STARTUP = r"""
@@ -115,28 +149,31 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the results here")
     ap.add_argument("--seconds", type=float, default=3.0, help="per env row")
+    ap.add_argument("--repeats", type=int, default=3, help="interleaved rounds per row")
     args = ap.parse_args(argv)
+    reps = max(1, args.repeats)
     res: dict = {"machine": platform.processor() or platform.machine(),
                  "cpus": os.cpu_count()}
 
     rows = []
-    for friction in ("slip", "lugre"):
-        for m, sim in ((1, 0.05), (1024, 0.002)):
-            for b in ("numpy", "numba"):
-                rows.append(bench_run(b, m, sim if b == "numpy" else 10 * sim, friction))
+    for friction in dict.fromkeys((DEFAULT_FRICTION, "slip", "lugre")):
+        for m, sim in ((1, 0.05), (64, 0.005), (256, 0.002), (1024, 0.002)):
+            rows += bench_runs(m, sim, friction, reps)
     res["run"] = rows
-    print(f"{'backend':>8} {'friction':>8} {'motors':>7} {'us/step':>10} {'sim s/wall s':>13} "
-          f"{'x motors':>10}")
+    print(f"load average: {tuple(round(x, 2) for x in os.getloadavg())}; best of {reps} "
+          "interleaved rounds")
+    print(f"{'backend':>8} {'friction':>8} {'motors':>7} {'us/step':>10} {'us/motor-step':>14} "
+          f"{'sim s/wall s':>13} {'x motors':>10}")
     for r in rows:
         print(f"{r['backend']:>8} {r['friction']:>8} {r['n_motors']:>7} "
-              f"{r['us_per_step']:>10.2f} {r['sim_s_per_wall_s']:>13.4f} "
-              f"{r['motor_sim_s_per_wall_s']:>10.3f}")
+              f"{r['us_per_step']:>10.2f} {r['us_per_motor_step']:>14.4f} "
+              f"{r['sim_s_per_wall_s']:>13.4f} {r['motor_sim_s_per_wall_s']:>10.3f}")
     for i in range(0, len(rows), 2):
         a, b = rows[i], rows[i + 1]
         print(f"numba / numpy, {a['friction']}, {a['n_motors']} motors: "
               f"{b['sim_s_per_wall_s'] / a['sim_s_per_wall_s']:.1f}x")
 
-    envs = [bench_env(b, args.seconds) for b in ("numpy", "numba")]
+    envs = bench_envs(args.seconds, reps)
     res["env"] = envs
     print(f"\n{'backend':>8} {'env steps/s':>12} {'us/step':>9}")
     for r in envs:
