@@ -57,10 +57,11 @@ PARALLEL_MIN_MOTORS = 16
 """Batches of at least this many motors run in parallel; smaller ones skip the thread
 pool's start-up cost (the arithmetic is the same either way)."""
 
-PARALLEL_MIN_WORK = 32768
-"""Runs of fewer motor-steps (motors x steps) than this run on the calling thread: waking
-the thread pool costs more than it saves there (up to a scheduler time slice on a busy
-machine)."""
+PARALLEL_MIN_WORK = 16384
+"""Runs of fewer motor-steps (motors x steps) than this run on the calling thread (~5 ms of
+work): waking the thread pool costs more than it saves there, up to a scheduler time slice
+(milliseconds) when another process holds the other core. An env step of N motors is 2
+physics steps: serial up to N = 8191."""
 
 PARALLEL_CHUNK = 16
 """Motors a thread takes from the shared counter at a time (fewer on small batches)."""
