@@ -12,7 +12,8 @@ rounds and the best round counts (on a shared machine, the least disturbed one).
   (and x motors), us per motor-step, and numba / numpy;
 * the single env ``gym.make('PiezoLegs-v0', backend=...)``: env steps per second;
 * start-up of a fresh process: import, ``gym.make``, reset and the first step (one motor,
-  the serial kernel), then the first 1024-motor run (the parallel kernel), with an empty
+  the serial kernel), then the first 1024-motor run of 32 steps (the parallel kernel: runs
+  under numba_backend.PARALLEL_MIN_WORK motor-steps stay serial), with an empty
   numba cache (cold: everything compiles) and again with the cache just written. The
   cache goes to a temporary ``NUMBA_CACHE_DIR``, so the package's own is left alone.
 """
@@ -128,7 +129,7 @@ from piezo_env.physics import motor_tables, DEFAULT_DT
 from piezo_env.physics.backends import get_backend
 from piezo_env.physics.params import calibrated_params
 m = motor_tables(calibrated_params(), DEFAULT_DT)
-get_backend(BACKEND).run(m, m.initial_state(1024), np.zeros((3, 1024, 8)),
+get_backend(BACKEND).run(m, m.initial_state(1024), np.zeros((33, 1024, 8)),
                          m.conditions(1024))
 t2 = time.perf_counter()
 print(t1 - t0, t2 - t1)
