@@ -140,6 +140,7 @@ def test_signals_during_a_write_are_held(tiny_config, tmp_path, monkeypatch):
         return real(model, f)
 
     monkeypatch.setattr(ckpts, "_write_model", signalled)
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN where the test runs in the background
     with pytest.raises(KeyboardInterrupt) as e:
         tr.train(cfg, run, log=_quiet)
     assert isinstance(e.value, tr.Interrupted) and e.value.exit_status == 130
@@ -147,7 +148,7 @@ def test_signals_during_a_write_are_held(tiny_config, tmp_path, monkeypatch):
     ck = tr.latest_checkpoint(run)
     assert ck[2] == 1024 and tr.load_model(ck[0]).num_timesteps == 1024
     assert json.loads((run / "train_summary.json").read_text())["num_timesteps"] == 1024
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before  # the handler is given back
 
 
 def test_corrupt_checkpoints_are_skipped(trained_run, tmp_path):
