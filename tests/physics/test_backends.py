@@ -279,8 +279,11 @@ def test_env_agrees_across_backends(kwargs):
             _close(k, np.asarray(ra[4][k], float), np.asarray(rb[4][k], float))
 
 
-def _rod_after_100_steps(_=None):
-    tables, st, volts, cond, rate = _case("slip", 32, 100, seed=4)
+def _rod_after_steps(_=None):
+    """64 motors x 300 steps: above the parallel thresholds (PARALLEL_MIN_MOTORS and
+    PARALLEL_MIN_WORK motor-steps), so the parent runs the parallel kernel."""
+    tables, st, volts, cond, rate = _case("slip", 64, 300, seed=4)
+    assert 64 >= NB.PARALLEL_MIN_MOTORS and 64 * 300 >= NB.PARALLEL_MIN_WORK
     return NB.run(tables, st, volts, cond, rate).state.rod_x
 
 
@@ -288,7 +291,7 @@ def _rod_after_100_steps(_=None):
 def test_forked_child_after_parallel_run():
     """A child forked after the parent ran the parallel kernel (GNU OpenMP cannot run
     parallel code there) gets the same results on the serial kernel."""
-    want = _rod_after_100_steps()  # 32 motors: the parallel kernel
+    want = _rod_after_steps()  # the parallel kernel, in this process
     with multiprocessing.get_context("fork").Pool(1) as pool:
-        got = pool.map(_rod_after_100_steps, [0])[0]
+        got = pool.map(_rod_after_steps, [0])[0]
     np.testing.assert_array_equal(got, want)
