@@ -253,6 +253,8 @@ def train(cfg: TrainConfig, run: Path, resume: bool = False,
     from stable_baselines3.common.logger import configure
 
     run = Path(run)
+    if cfg.torch_threads > 0:  # before the model is built: its initial weights depend on it
+        torch.set_num_threads(cfg.torch_threads)
     setup = _prepare(cfg, run, resume)
     for note in setup.notes:
         log(note)
@@ -260,8 +262,6 @@ def train(cfg: TrainConfig, run: Path, resume: bool = False,
         log(setup.nothing_to_do)
         return setup.summary
     # --- from here on the run directory is written
-    if cfg.torch_threads > 0:
-        torch.set_num_threads(cfg.torch_threads)
     model, venv, eval_env, segment = setup.model, setup.venv, setup.eval_env, setup.segment
     remaining = cfg.total_timesteps - model.num_timesteps
     t0 = time.time()
