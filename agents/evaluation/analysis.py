@@ -333,7 +333,7 @@ def markdown(analysis: dict) -> str:
         for k, v in analysis["stall"].items():
             lines.append(f"| {k} | {_f(v)} |")
         lines.append("")
-    lines += ["| target (issue 5) | measured | met |", "|---|---|---|"]
+    lines += ["| target | measured | met |", "|---|---|---|"]
     for t in analysis["targets"]:
         m = t["measured"]
         ms = ", ".join(_f(x, ".3f") for x in m) if isinstance(m, list) else _f(m, ".3f")
