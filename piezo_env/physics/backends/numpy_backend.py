@@ -22,6 +22,7 @@ from ..kernel import (
     MotorTables,
     StepOutputs,
 )
+from . import RunResult
 
 __all__ = ["BLAS_SWITCH_WORK", "one_blas_thread", "step", "run"]
 
@@ -337,19 +338,31 @@ def run(
 ):
     """S = len(volts) - 1 steps through electrode voltages (S + 1, M, 8) [V] at the step
     boundaries (see :mod:`piezo_env.physics.backends`)."""
-    from . import RunResult
+    n1, m = volts.shape[0], volts.shape[1]
+    if n1 < 2:
+        raise ValueError(f"volts must hold at least two step boundaries, got {n1}")
+    if (n1 - 1) * m >= BLAS_SWITCH_WORK:
+        with one_blas_thread((n1 - 1) * m):
+            return _run(tables, state, volts, cond, rate, record_every, fields)
+    return _run(tables, state, volts, cond, rate, record_every, fields)
 
+
+def _run(tables, state, volts, cond, rate, record_every, fields):
     dt = tables.dt if rate is None else tables.dts[rate]
-    names = fields or StepOutputs._fields
-    rec: dict[str, list] = {k: [] for k in names} if record_every else {}
     energy = 0.0
     out = None
-    with one_blas_thread((volts.shape[0] - 1) * volts.shape[1]):
+    if not record_every:  # the env's case: a control period or a drive cycle
         for k in range(1, volts.shape[0]):  # the time loop; motors are batched in step
             state, out = step(tables, state, volts[k - 1], volts[k], cond, rate)
             energy = energy + out.electrical_power * dt
-            if record_every and k % record_every == 0:
-                for name in names:
-                    rec[name].append(getattr(out, name))
+        return RunResult(state, out, energy, {})
+    names = fields or StepOutputs._fields
+    rec: dict[str, list] = {k: [] for k in names}
+    for k in range(1, volts.shape[0]):
+        state, out = step(tables, state, volts[k - 1], volts[k], cond, rate)
+        energy = energy + out.electrical_power * dt
+        if k % record_every == 0:
+            for name in names:
+                rec[name].append(getattr(out, name))
     records = {k: np.stack(v) for k, v in rec.items() if v}
-    return RunResult(state, out, energy + np.zeros(state.rod_x.shape), records)
+    return RunResult(state, out, energy, records)
