@@ -285,8 +285,9 @@ def describe_results(result: dict, out_dir: Path, loads=TARGET_LOADS, params=Non
                 t = np.arange(int(round(duration / DEFAULT_DT)) + 1) * DEFAULT_DT
                 drives.append({"name": name, "load": load, "frequency": c.drive_frequency,
                                "cycles": c.cycles, "volts": export.driver_output(c, t, slew)})
-        if drives:
-            out[d] = describe_drives(params, drives, d, lim, duration,
+        if drives:  # results written before the key existed were produced under 'slip'
+            friction = (result.get("friction") or {}).get(d, "slip")
+            out[d] = describe_drives(params, drives, d, lim, duration, friction=friction,
                                      keep_traces=keep_traces)
     return out
 

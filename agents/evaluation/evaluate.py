@@ -257,6 +257,7 @@ def evaluate(runs: list[PolicyRun], loads: Sequence[float], directions: Sequence
         "baseline_drives": {d: {n: [r["drive"] for r in sweeps[d]["baselines"][n]]
                                 for n in bl.BASELINES} for d in directions},
         "driver_limits": {d: sweeps[d]["settings"]["limits"] for d in directions},
+        "friction": {d: sweeps[d]["settings"]["friction"] for d in directions},
         "slew_rate_v_per_s": sweeps[directions[0]]["slew_rate_v_per_s"],
         "waveform_csv": waves,
         "figures": [str(f) for f in figures],
