@@ -29,34 +29,21 @@ import sys
 import tempfile
 import time
 
-import numpy as np
+import bench_physics  # the script beside this one (its directory is on sys.path)
 
-from piezo_env.physics import DEFAULT_DT, Trapezoid, motor_tables
-from piezo_env.physics.backends import get_backend
+from piezo_env.physics import DEFAULT_DT
 from piezo_env.physics.friction import DEFAULT_FRICTION
-from piezo_env.physics.params import calibrated_params
-from piezo_env.physics.rollout import CHUNK_STEPS
 
 
 def _run_case(backend: str, n_motors: int, sim_time: float, friction: str = DEFAULT_FRICTION,
               dt: float = DEFAULT_DT):
-    """(a callable timing one run of sim_time, its row without the timing)."""
-    be = get_backend(backend)
-    model = motor_tables(calibrated_params(), dt, friction)
-    cond = model.conditions(n_motors, load=np.linspace(0, 6, n_motors))
-    state = model.initial_state(n_motors)
-    n = int(round(sim_time / dt))
-    volts = Trapezoid().electrodes(np.arange(n + 1) * dt)
-    chunks = [np.ascontiguousarray(np.broadcast_to(volts[k:k + CHUNK_STEPS + 1, None],
-                                                   (min(CHUNK_STEPS, n - k) + 1, n_motors, 8)))
-              for k in range(0, n, CHUNK_STEPS)]
-    be.run(model, state, chunks[0][:3], cond)  # compiled (or loaded) before timing
+    """(a callable timing one run of sim_time, its row without the timing); the case is
+    bench_physics's (``run`` in chunks)."""
+    go, n = bench_physics._run_case(backend, n_motors, sim_time, friction, dt)
 
     def timed():
-        st = state
         t0 = time.perf_counter()
-        for v in chunks:
-            st = be.run(model, st, v, cond).state
+        go()
         return time.perf_counter() - t0
 
     return timed, {"backend": backend, "n_motors": n_motors, "friction": friction,
