@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-import scipy.linalg
 
 from .params import MotorParams
 
@@ -191,6 +190,8 @@ class LegFEM:
 
     @cached_property
     def _modes(self):
+        import scipy.linalg  # lazily: a process that loads cached tables never needs it
+
         w2, vecs = scipy.linalg.eigh(self.K, self.M)
         return np.sqrt(np.maximum(w2, 0.0)), vecs
 
@@ -220,6 +221,8 @@ class LegFEM:
         nt = v.shape[0]
         f = np.zeros((nt, 2)) if tip_forces is None else np.asarray(tip_forces, float)
         loads = self.load(v, f)
+        import scipy.linalg
+
         K, M, C = self.K, self.M, self.C
         x = np.zeros(self.ndof) if x0 is None else np.asarray(x0, float).copy()
         xd = np.zeros(self.ndof)

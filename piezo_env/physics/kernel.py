@@ -33,8 +33,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import model_cache
 from .element import LegFEM
-from .friction import DEFAULT_FRICTION, FrictionCoeffs, make_law
+from .friction import DEFAULT_FRICTION, LAWS, FrictionCoeffs, make_law
 from .params import GRAVITY, MotorParams
 from .reduction import DiscreteLeg, ReducedLeg, discretise, reduce_leg
 
@@ -128,11 +129,7 @@ class MotorTables:
     """
 
     def __init__(self, params: MotorParams, dt, friction: str = DEFAULT_FRICTION):
-        dts = np.atleast_1d(np.asarray(dt, dtype=float))
-        if dts.ndim != 1 or dts.size == 0:
-            raise ValueError(f"dt must be a step or a 1-D sequence of steps, got {dt!r}")
-        if not np.all(np.isfinite(dts) & (dts >= 1e-8) & (dts <= 1e-2)):
-            raise ValueError(f"dt = {dt!r} s is outside the allowed range [1e-8, 1e-2]")
+        dts = _steps(dt)
         self.params = params
         self.dts = dts
         """Physics step(s) [s], (G,)."""
@@ -210,6 +207,16 @@ class MotorTables:
             damping_power=np.zeros(n),
         )
 
+def _steps(dt) -> np.ndarray:
+    """The physics step(s) [s] as a (G,) array, checked."""
+    dts = np.atleast_1d(np.asarray(dt, dtype=float))
+    if dts.ndim != 1 or dts.size == 0:
+        raise ValueError(f"dt must be a step or a 1-D sequence of steps, got {dt!r}")
+    if not np.all(np.isfinite(dts) & (dts >= 1e-8) & (dts <= 1e-2)):
+        raise ValueError(f"dt = {dt!r} s is outside the allowed range [1e-8, 1e-2]")
+    return dts
+
+
 def _per_motor(name: str, value, n: int, lo: float, hi: float) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
@@ -225,10 +232,23 @@ def _per_motor(name: str, value, n: int, lo: float, hi: float) -> np.ndarray:
 def motor_tables(params: MotorParams, dt, friction: str = DEFAULT_FRICTION) -> MotorTables:
     """Cached :class:`MotorTables` for (params, dt, friction); dt: a step or a tuple [s].
 
-    Built with one BLAS thread (a few ms): threaded BLAS on these small eigen- and
-    exponential problems only spins, and many processes building at once (subprocess
-    vector envs) then starve each other."""
-    from threadpoolctl import threadpool_limits
+    Cached in the process and on disk (:mod:`piezo_env.physics.model_cache`): a fresh
+    process loads a model built before without importing scipy. Built with one BLAS
+    thread (a few ms): threaded BLAS on these small eigen- and exponential problems only
+    spins, and many processes building at once (subprocess vector envs) then starve each
+    other."""
+    dts = _steps(dt)
+    if friction not in LAWS:
+        raise ValueError(f"friction must be one of {sorted(LAWS)}, got {friction!r}")
+    key = model_cache.cache_key(params, dts, friction, LAWS[friction])
 
-    with threadpool_limits(1, user_api="blas"):
-        return MotorTables(params, dt, friction)
+    def build() -> MotorTables:
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(1, user_api="blas"):
+            return MotorTables(params, dt, friction)
+
+    tables = model_cache.load_or_build(key, build)
+    if not isinstance(tables, MotorTables):  # a foreign object under our name: rebuild
+        tables = build()
+    return tables

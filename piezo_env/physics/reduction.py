@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from .element import LegFEM
 
@@ -72,6 +71,8 @@ def reduce_leg(fem: LegFEM, n_modes: int | None = None) -> ReducedLeg:
     S = S @ (vec[:, keep] / np.sqrt(lam[keep]))
     T = np.hstack([phi, S])
     kr, mr = T.T @ K @ T, T.T @ M @ T
+    import scipy.linalg  # lazily: a process that loads cached tables never needs it
+
     w2, v = scipy.linalg.eigh(0.5 * (kr + kr.T), 0.5 * (mr + mr.T))
     psi = T @ v  # mass-normalised Ritz vectors
     omega = np.sqrt(w2)
@@ -111,6 +112,8 @@ class DiscreteLeg:
 
 def discretise(leg: ReducedLeg, dt: float) -> DiscreteLeg:
     """Exact discretisation of each modal oscillator, first-order hold on every input."""
+    import scipy.linalg
+
     r = leg.r
     A = np.zeros((2 * r, 2 * r))
     BV0 = np.zeros((2 * r, 2))
