@@ -83,6 +83,7 @@ def test_fixed_target_and_load_for_evaluation():
     ({"target": True}, "target"),
     ({"error_weight": -1.0}, "error_weight"),
     ({"tolerance_bonus": "1"}, "tolerance_bonus"),
+    ({"observe_log_error": 1}, "observe_log_error"),
     ({"no_such": 1}, "no_such"),
 ])
 def test_bad_options_raise_naming_the_field(options, field):
@@ -198,6 +199,29 @@ def test_observation_is_error_velocity_and_previous_action():
         np.testing.assert_allclose(obs, [(1e-5 - x) * 1e6, (x - prev) / 1e-4 * 1e3, a],
                                    rtol=1e-6)
         prev = x
+
+
+def test_log_error_observation():
+    """observe_log_error adds sign(e) log10(1 + |e| / tolerance) after the linear error
+    (closed form on the encoder reading); 10 nm of error reads log10(2) at the default
+    tolerance, and the observation space gets the matching entry and bound."""
+    env = gym.make(ID, load=0.0, task_options={"target": 1e-5, "observe_log_error": True})
+    assert env.observation_space.shape == (4,)
+    assert env.observation_space.high[1] == pytest.approx(math.log10(1 + 1 / 1e-8))
+    obs, _ = env.reset(seed=0)
+    core = env.unwrapped.core
+    for a in (0.0, 0.9, -0.7):
+        if a:
+            obs, *_ = env.step(np.array([a], np.float32))
+        e = 1e-5 - core.x_meas[0]
+        np.testing.assert_allclose(obs[:2], [e * 1e6, math.copysign(
+            math.log10(1 + abs(e) / 1e-8), e)], rtol=1e-6)
+    assert PositionTask.Options(observe_log_error=True) is not None
+    k = env.unwrapped.core
+    k.task.state(k).target[:] = k.x_meas + 1e-8
+    from piezo_env.tasks.position import _log_error
+
+    assert _log_error(k)[0] == pytest.approx(math.log10(2.0))
 
 
 def test_zero_action_holds_the_table_still():

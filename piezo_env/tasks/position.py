@@ -66,6 +66,10 @@ class PositionOptions:
     """Weight of the log-scaled error term [-/step], [0, 1e6]."""
     tolerance_bonus: float = 1.0
     """Reward per step with the error inside the tolerance [-/step], [0, 1e6]."""
+    observe_log_error: bool = False
+    """Also observe the error on a log scale, sign(e) log10(1 + |e| / tolerance) [-]
+    (after the linear error): it resolves nanometres near the target where the linear
+    error in um, normalised over moves of up to 200 um, does not."""
 
     def __post_init__(self):
         lo = check_number("target_min", self.target_min, 0.0, 1.0, "m", low_open=True)
@@ -75,6 +79,9 @@ class PositionOptions:
             check_number("target", self.target, -1.0, 1.0, "m")
         check_number("error_weight", self.error_weight, 0.0, 1e6)
         check_number("tolerance_bonus", self.tolerance_bonus, 0.0, 1e6)
+        if not isinstance(self.observe_log_error, bool | np.bool_):
+            raise ValueError(f"observe_log_error = {self.observe_log_error!r} is invalid: it "
+                             "must be True or False")
 
 
 def draw_target(rng: np.random.Generator, target_min: float, target_max: float) -> float:
@@ -152,6 +159,11 @@ def _error_um(k):
     return (k.task.state(k).target - k.x_meas) * 1e6
 
 
+def _log_error(k):
+    e = k.task.state(k).target - k.x_meas
+    return np.sign(e) * np.log10(1.0 + np.abs(e) / k.task.options.tolerance)
+
+
 def _velocity(k):
     return k.v_meas * 1e3
 
@@ -179,6 +191,11 @@ class PositionTask(Task):
         x, v = OBS_POSITION_RANGE, OBS_VELOCITY_RANGE
         spec = [
             ObsField("position_error_um", "um", -x, x, _error_um),
+        ]
+        if self.options.observe_log_error:
+            lg = math.log10(1.0 + 1.0 / self.options.tolerance)  # a metre of error
+            spec.append(ObsField("log_error", "-", -lg, lg, _log_error))
+        spec += [
             ObsField("velocity_mm_s", "mm/s", -v, v, _velocity),
             prev_action_field(c.action_dim),
         ]
