@@ -16,7 +16,8 @@ here unchanged and the on-disk cache of the kernel never goes stale with the law
 
 The wrapper is thin (the single env calls ``run`` with one motor and two steps): the
 tables' arrays are prepared once per :class:`~piezo_env.physics.kernel.MotorTables`, and
-each call allocates only its outputs and one scratch buffer per thread. Runs of fewer than
+each call allocates only its outputs (and, on numba's threads, one scratch buffer per
+thread; serial runs reuse the tables' own). Runs of fewer than
 :data:`PARALLEL_MIN_MOTORS` motors or :data:`PARALLEL_MIN_WORK` motor-steps run on the
 calling thread; larger ones on numba's threads, which take chunks of motors from a shared
 counter (a thread slowed by other work on its core takes fewer). Every kernel is compiled
@@ -770,7 +771,7 @@ def _run_parallel(TB, volts, rate, load, preload, mass, slope, mu_max, scale, ac
 class _Prepared:
     """The tables' arrays as the kernel takes them (one per tables, made once)."""
 
-    __slots__ = ("MT", "tf", "ti", "tb", "n_buf", "piecewise", "r2", "zero_rates")
+    __slots__ = ("MT", "tf", "ti", "tb", "n_buf", "piecewise", "r2", "zero_rates", "buf")
 
     def __init__(self, tables: MotorTables):
         self.MT = _modal_table(np.asarray(tables.W, float), np.asarray(tables.E, float))
@@ -789,6 +790,7 @@ class _Prepared:
         self.zero_rates: dict[int, np.ndarray] = {}
         self.tb = _pack(self.MT, self.tf, self.ti)  # what the kernel takes: one argument
         self.n_buf = _buf_size(self.MT, self.tf, self.ti)  # the kernel's scratch per thread
+        self.buf = np.empty((1, self.n_buf))  # the serial kernel's, reused by every call
 
 
 def _modal_table(W, E) -> np.ndarray:
@@ -873,9 +875,13 @@ def run(
 ):
     """S = len(volts) - 1 steps through electrode voltages (S + 1, M, 8) [V] at the step
     boundaries (see :mod:`piezo_env.physics.backends`), in one compiled call."""
-    pr = _prepared(tables)
-    m = state.rod_x.shape[0]
-    volts = np.ascontiguousarray(volts, dtype=np.float64)
+    prep = tables.__dict__.get("_numba_prepared")
+    pr = prep[1] if prep is not None and prep[0] is _TOKEN else _prepared(tables)
+    legs0, rod_x, rod_v, fz0, slip0, charge0, forces0, pdamp0 = state
+    m = rod_x.shape[0]
+    if type(volts) is not np.ndarray or volts.dtype is not _F64 \
+            or not volts.flags.c_contiguous:
+        volts = np.ascontiguousarray(volts, dtype=np.float64)
     if rate is None:
         rates = pr.zero_rates.get(m)
         if rates is None:
@@ -896,24 +902,27 @@ def run(
     else:
         names, n_rec, rec_off, rec = (), 0, _NO_RECORD, _EMPTY
     e = np.empty
-    f = cond.friction
+    load, preload, mass, f, act = cond
     legs = e((m, N_LEGS, pr.r2))
-    fz = state.friction_z if pr.piecewise else e((m, N_LEGS))
+    fz = fz0 if pr.piecewise else e((m, N_LEGS))
     sc = e((8, m))
     pl = e((4, m, N_LEGS))
     qc = e((2, m, N_ELECTRODES))
     ft = e((2, m, N_LEGS, 2))
-    args = (pr.tb, volts, rates, cond.load, cond.preload, cond.mass, f.slope, f.mu_max,
-            f.scale, cond.actuation, state.legs, state.rod_x, state.rod_v, state.friction_z,
-            state.slip, state.charge, state.forces, state.damping_power,
-            legs, fz, sc, pl, qc, ft, rec, rec_off, int(record_every))
     if m < PARALLEL_MIN_MOTORS or m * n_steps < PARALLEL_MIN_WORK or not _PARALLEL["ok"]:
-        _run_serial(*args, e((1, pr.n_buf)))
+        # the scratch is the tables' own, reused call after call: the kernel holds the GIL
+        # (no nogil), so no two calls share it at once, and nothing handed out views it
+        _run_serial(pr.tb, volts, rates, load, preload, mass, f.slope, f.mu_max, f.scale,
+                    act, legs0, rod_x, rod_v, fz0, slip0, charge0, forces0, pdamp0,
+                    legs, fz, sc, pl, qc, ft, rec, rec_off, int(record_every), pr.buf)
     else:
         with _PARALLEL_LOCK:
             _PARALLEL["used"] = True
             n_workers = nb.get_num_threads()
-            _run_parallel(*args, e((n_workers, pr.n_buf)),
+            _run_parallel(pr.tb, volts, rates, load, preload, mass, f.slope, f.mu_max,
+                          f.scale, act, legs0, rod_x, rod_v, fz0, slip0, charge0, forces0,
+                          pdamp0, legs, fz, sc, pl, qc, ft, rec, rec_off, int(record_every),
+                          e((n_workers, pr.n_buf)),
                           max(1, min(PARALLEL_CHUNK, m // (4 * n_workers))), n_workers,
                           np.zeros(1, np.int64))
     # (rows by index, not unpacked; tuple.__new__, not the named tuples' constructors: a
@@ -925,16 +934,19 @@ def run(
     new_state = _new(MotorState, (legs, x, v, fz, slip, charge, ft[0], sc[2]))
     last = _new(StepOutputs, (x, v, ft[1], pl[0], pl[1], pl[2], slip, charge, qc[1], sc[4],
                               sc[5], sc[6], sc[7]))
-    records = {}
     if n_rec:
+        records = {}
         for name in names:  # in the order asked for, as the numpy backend
             off = rec_off[_FIELD_INDEX[name], 0]
             n = _FIELD_SIZE[name]
             records[name] = rec[off:off + n_rec * m * n].reshape(
                 (n_rec, m) + _FIELD_SHAPE[name])
+    else:
+        records = {}
     return _new(RunResult, (new_state, last, sc[3], records))
 
 
+_F64 = np.dtype(np.float64)
 _EMPTY = np.empty(0)
 
 
