@@ -28,6 +28,9 @@ __all__ = ["PiezoLegsCore", "StepRecord"]
 
 assert np.array_equal(CHANNEL_OF_ELECTRODE, [0, 1, 2, 3, 0, 1, 2, 3])  # see step()
 
+_ONE = np.array(1, np.int64)  # (a 0-d array operand: no conversion of a Python int)
+_new = tuple.__new__  # a named tuple without its constructor's argument handling
+
 
 class StepRecord(NamedTuple):
     """What one env step did, per motor, for the task's reward and info."""
@@ -102,6 +105,15 @@ class PiezoLegsCore:
         self.counts = z(n, np.int64)
         """Encoder reading [counts] (with an encoder)."""
         self.enc_state = self.encoder.init(n) if self.encoder is not None else None
+        # constants of the step path
+        self._copies = 2 if self.n_out == 4 else 1
+        """Copies of the driver outputs side by side on the electrodes (the wiring)."""
+        self._period = np.array(c.control_period)
+        """The control period [s] as a 0-d float64 array."""
+        self._plain_sensor = self.encoder is None and c.position_noise == 0.0
+        """The position reading is the rod position (plus zero noise)."""
+        self._zero_noise = np.zeros(n)
+        self._zero_noise.flags.writeable = False
 
     # --- construction and pickling ---
     def _build_model(self):
@@ -263,8 +275,10 @@ class PiezoLegsCore:
         if self.waveform:
             volts, level, clipped = self.player.play(a, self.u)
             freq = self.player.grid[level]
-            duration = 1.0 / freq
+            duration = dur = 1.0 / freq
             rate = level
+            u1 = volts[-1]
+            elec = np.concatenate((volts, volts), axis=-1)  # the wiring (see below)
         elif self.microstep:
             c = self.config
             a0 = a[:, 0]
@@ -273,34 +287,36 @@ class PiezoLegsCore:
                 cmd, self.table_position, self.u, c.control_period, c.substeps)
             self.rate = cmd
             u1 = volts[-1]
-            freq, rate, duration = None, None, c.control_period
-        else:
-            volts, u1, clipped = self.player.play(a, self.u)
-            freq, rate, duration = None, None, self.config.control_period
-        if self.n_out == 4:  # the wiring feeds channels 0-3 to legs 1-2, then again 3-4
+            freq, rate, duration, dur = None, None, c.control_period, self._period
+            # the wiring feeds channels 0-3 to legs 1-2, then again 3-4
             elec = np.concatenate((volts, volts), axis=-1)
-        else:
-            elec = volts
-        res = rollout(self.model, self.state, elec, self.cond, backend=self._backend, rate=rate)
-        self.state = st = res.state
-        self.u = volts[-1] if self.waveform else u1
-        out = res.last
-        self.tip, self.normal, self.friction = out.tip, out.normal, out.friction
+        else:  # the ramp player writes the wiring's copies itself
+            elec, u1, clipped = self.player.play(a, self.u, self._copies)
+            freq, rate, duration, dur = None, None, self.config.control_period, self._period
+        st, out, energy, _ = rollout(self.model, self.state, elec, self.cond,
+                                     backend=self._backend, rate=rate)
+        self.state = st
+        self.u = u1
+        self.tip, self.normal, self.friction = out[2], out[4], out[5]  # tip, normal, friction
         self.prev_action = a
-        self.t = self.t + duration
-        self.steps = self.steps + 1
-        x_meas = self._measure(st.rod_x)
-        self.v_meas = (x_meas - self.x_meas) / duration
+        # (dur: the duration as a float64 array, 0-d for a fixed period: the same arithmetic
+        # as the Python float, without its conversion in every operation)
+        self.t = self.t + dur
+        self.steps = self.steps + _ONE
+        x = st[1]  # rod_x
+        x_meas = x + self._zero_noise if self._plain_sensor else self._measure(x)
+        self.v_meas = (x_meas - self.x_meas) / dur
         self.x_meas = x_meas
-        rec = StepRecord(duration, (st.rod_x - x0) / duration, res.energy, clipped, freq)
-        self.task.on_step(self, rec)
-        reward, reward_info = self.task.reward(self, rec)
-        terminated = self.task.terminated(self)
-        truncated = self.task.truncated(self)
+        rec = _new(StepRecord, (duration, (x - x0) / dur, energy, clipped, freq))
+        task = self.task
+        task.on_step(self, rec)
+        reward, reward_info = task.reward(self, rec)
+        terminated = task.terminated(self)
+        truncated = task.truncated(self)
         if self.max_episode_steps is not None:
             truncated = truncated | (self.steps >= self.max_episode_steps)
-        info = self.task.step_info(self, rec, reward_info)
-        return self.observe(), reward, terminated, truncated, info
+        info = task.step_info(self, rec, reward_info)
+        return task.observe(self), reward, terminated, truncated, info
 
     # --- observation ---
     def observe(self) -> np.ndarray:

@@ -85,6 +85,9 @@ class DriverLimits:
         return self.voltage_max - self.voltage_min
 
 
+_F64 = np.dtype(np.float64)
+
+
 def action_to_voltage(a, limits: DriverLimits) -> np.ndarray:
     """Map actions in [-1, 1] linearly onto [voltage_min, voltage_max] [V]."""
     return limits.voltage_min + (a + 1.0) * (0.5 * limits.span)
@@ -137,27 +140,42 @@ class RampPlayer:
     substeps: int
     """Physics steps per control period."""
 
+    def __post_init__(self):
+        # play()'s constants, as float64 0-d arrays (an array operand skips the conversion of
+        # a Python float, a few hundred ns per operation on the single env's path; the
+        # arithmetic is the same): 1, span / 2, voltage_min, -max_dv, max_dv, and the ramp's
+        # fractions j / n of the period at the substep boundaries j = 1 .. n, (n, 1, 1, 1)
+        n = self.substeps
+        frac = np.array([j / n for j in range(1, n)] + [1.0]).reshape(n, 1, 1, 1)
+        object.__setattr__(self, "_consts", tuple(
+            np.array(x) for x in (1.0, 0.5 * self.limits.span, self.limits.voltage_min,
+                                  -self.max_dv, self.max_dv)) + (frac,))
+
     @property
     def max_dv(self) -> float:
         """Largest voltage change over one control period [V]."""
         return self.slew_rate * self.control_period
 
-    def play(self, a: np.ndarray, u0: np.ndarray):
+    def play(self, a: np.ndarray, u0: np.ndarray, copies: int = 1):
         """Actions a (M, C) in [-1, 1] and outputs u0 (M, C) [V] -> (voltages at the
         substep boundaries (substeps + 1, M, C) [V], outputs at the end (M, C), volts cut
-        off by the slew limit (M,))."""
-        target = action_to_voltage(a, self.limits)
-        step = self.max_dv
-        dv = np.minimum(np.maximum(target - u0, -step), step)  # np.clip, with less overhead
-        clipped = np.abs(target - u0 - dv).sum(axis=1)
+        off by the slew limit (M,)). ``copies`` k > 1: the voltages come out k times side
+        by side, (substeps + 1, M, k C) (the env's wiring feeds each channel to two legs)."""
+        one, half, vmin, neg_step, step, frac = self._consts
+        if a.dtype is _F64:
+            target = vmin + (a + one) * half  # action_to_voltage(a, self.limits)
+        else:  # (float32 actions stay float32 there, as Python floats leave them)
+            target = action_to_voltage(a, self.limits)
+        d = target - u0
+        dv = np.minimum(np.maximum(d, neg_step), step)  # np.clip, with less overhead
+        clipped = np.add.reduce(np.abs(d - dv), 1)  # (target - u0 - dv).sum(axis=1)
         n = self.substeps
-        volts = np.empty((n + 1, *u0.shape))
-        volts[0] = u0
-        for j in range(1, n):
-            volts[j] = u0 + dv * (j / n)
-        u1 = u0 + dv
-        volts[n] = u1
-        return volts, u1, clipped
+        m, c = u0.shape
+        u0c = u0.reshape(m, 1, c)
+        volts = np.empty((n + 1, m, copies, c))
+        volts[0] = u0c
+        np.add(u0c, dv.reshape(m, 1, c) * frac, out=volts[1:])  # u0 + dv (j / n); u0 + dv
+        return volts.reshape(n + 1, m, copies * c), volts[n, :, 0].copy(), clipped
 
 
 @lru_cache(maxsize=16)
