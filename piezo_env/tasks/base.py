@@ -27,6 +27,9 @@ __all__ = ["ObsField", "Task", "NoOptions", "LOAD_MAX", "prev_action_field", "lo
 LOAD_MAX = 50.0
 """Upper bound of any hanging weight [N] (far beyond the motor's ~8 N stall)."""
 
+_MILLI = np.array(1e3)  # J -> mJ, a 0-d array (see Task.__init__)
+_MILLI.flags.writeable = False
+
 
 class ObsField(NamedTuple):
     """One block of the observation: ``size`` entries read by ``read(core)`` -> (N, size)."""
@@ -98,6 +101,18 @@ class Task(ABC):
             hi += [f.high] * f.size
         self._lo = np.asarray(lo, np.float32)
         self._hi = np.asarray(hi, np.float32)
+        # the step path's constants: where each block goes in the observation, and the
+        # weights and limits as float64 0-d arrays (the same arithmetic as the Python
+        # floats, without their conversion in every operation)
+        layout, j = [], 0
+        for f in self.fields:
+            layout.append((f.read, j, f.size))
+            j += f.size
+        self._layout = tuple(layout)
+        self._neg_energy_weight = np.array(-config.energy_weight)
+        self._neg_clip_weight = np.array(-config.clip_weight)
+        self._waveform = config.action_mode == "waveform"
+        self._t_end = config.episode_duration * (1.0 - 1e-12)
 
     # --- observation ---
     @abstractmethod
@@ -116,13 +131,12 @@ class Task(ABC):
     def observe(self, core: PiezoLegsCore) -> np.ndarray:
         """Observations of all motors, (N, D) float32, clipped to the bounds."""
         obs = np.empty((core.num_envs, self._lo.size), np.float32)
-        j = 0
-        for f in self.fields:  # a few blocks, each (N, size) at once
-            if f.size == 1:
-                obs[:, j] = f.read(core)
+        cols = obs.T  # (D, N): a block's rows are the observation's columns
+        for read, j, size in self._layout:  # a few blocks, each (N, size) at once
+            if size == 1:
+                cols[j] = read(core)
             else:
-                obs[:, j:j + f.size] = f.read(core)
-            j += f.size
+                cols[j:j + size] = read(core).T
         np.maximum(obs, self._lo, out=obs)  # np.clip to the bounds, with less overhead
         return np.minimum(obs, self._hi, out=obs)
 
@@ -163,8 +177,8 @@ class Task(ABC):
     def driver_penalties(self, rec: StepRecord) -> tuple[np.ndarray, np.ndarray]:
         """(reward_energy, reward_clip) (N,): -energy_weight per mJ drawn over the step and
         -clip_weight per volt the driver limits cut off (the config's weights)."""
-        c = self.config
-        return -c.energy_weight * (rec.energy * 1e3), -c.clip_weight * rec.clipped
+        return (self._neg_energy_weight * (rec.energy * _MILLI),
+                self._neg_clip_weight * rec.clipped)
 
     @abstractmethod
     def reward(self, core: PiezoLegsCore, rec: StepRecord) -> tuple[np.ndarray, dict]:
@@ -176,9 +190,8 @@ class Task(ABC):
 
     def truncated(self, core: PiezoLegsCore) -> np.ndarray:
         """(N,) bool: the episode's time is up (``episode_duration``)."""
-        c = self.config
-        if c.action_mode == "waveform":
-            return core.t >= c.episode_duration * (1.0 - 1e-12)
+        if self._waveform:
+            return core.t >= self._t_end
         return core.steps >= core.episode_steps
 
     @abstractmethod

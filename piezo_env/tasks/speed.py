@@ -25,29 +25,50 @@ OBS_FORCE_RANGE = 1e4
 """Observed contact forces saturate at 1e4 N (the largest preload)."""
 
 
+def _const(x: float) -> np.ndarray:
+    """x as a read-only float64 0-d array: the same arithmetic as the Python float, without
+    its conversion in every operation (a few hundred ns on the single env's path)."""
+    a = np.array(x, np.float64)
+    a.flags.writeable = False
+    return a
+
+
+_MILLI = _const(1e3)
+_MICRO = _const(1e6)
+_OMEGA: dict[float, np.ndarray] = {}  # clock frequency -> 2 pi f [rad/s]
+
+
+def _omega(k) -> np.ndarray:
+    f = k.config.clock_frequency
+    w = _OMEGA.get(f)
+    if w is None:
+        w = _OMEGA[f] = _const(2.0 * np.pi * f)
+    return w
+
+
 # observation readers: core -> (N,) or (N, size), in the unit of the field
 def _velocity(k):
-    return k.v_meas * 1e3
+    return k.v_meas * _MILLI
 
 
 def _displacement(k):
-    return k.x_meas * 1e6
+    return k.x_meas * _MICRO
 
 
 def _clock_sin(k):
-    return np.sin((2.0 * np.pi * k.config.clock_frequency) * k.t)
+    return np.sin(_omega(k) * k.t)
 
 
 def _clock_cos(k):
-    return np.cos((2.0 * np.pi * k.config.clock_frequency) * k.t)
+    return np.cos(_omega(k) * k.t)
 
 
 def _tip_axial(k):
-    return k.tip[..., 0] * 1e6
+    return k.tip[..., 0] * _MICRO
 
 
 def _tip_transverse(k):
-    return k.tip[..., 1] * 1e6
+    return k.tip[..., 1] * _MICRO
 
 
 def _normal(k):
@@ -68,6 +89,8 @@ class SpeedTask(Task):
 
     def __init__(self, config):
         self.sign = 1.0 if config.direction == "lift" else -1.0
+        self._sign = _const(self.sign)
+        self._travel = _const(config.travel)
         super().__init__(config)
 
     def observation_spec(self) -> tuple[ObsField, ...]:
@@ -102,21 +125,21 @@ class SpeedTask(Task):
         return c.load if c.load is not None else rng.uniform(*c.load_range)
 
     def reward(self, core, rec) -> tuple[np.ndarray, dict]:
-        r_speed = self.sign * rec.rod_speed * 1e3
+        r_speed = self._sign * rec.rod_speed * _MILLI
         r_energy, r_clip = self.driver_penalties(rec)
         return r_speed + r_energy + r_clip, {"reward_speed": r_speed,
                                               "reward_energy": r_energy,
                                               "reward_clip": r_clip}
 
     def terminated(self, core) -> np.ndarray:
-        return np.abs(core.state.rod_x) > self.config.travel
+        return np.abs(core.state.rod_x) > self._travel
 
     def step_info(self, core, rec, reward_info: dict) -> dict:
         info = {
             **reward_info,
             "rod_speed_mps": rec.rod_speed,
             "electrical_power_w": rec.energy / rec.duration,
-            "electrical_energy_mj": rec.energy * 1e3,
+            "electrical_energy_mj": rec.energy * _MILLI,
             "normal_forces_n": core.normal,
             "load_n": core.cond.load.copy(),
             "clipped_v": rec.clipped,
