@@ -207,7 +207,8 @@ class PiezoLegsEnv(gym.Env):
         core = self._core
         a = inputs.check_actions(action, self._shape)
         obs, reward, terminated, truncated, info = core.step(a[None])
-        self.frame_due = self._clock.due(float(core.t[0]))
+        clock = self._clock
+        self.frame_due = True if clock.period is None else clock.due(float(core.t[0]))
         if self.render_mode == "human" and self.frame_due:
             self.render()
         return (obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]),

@@ -26,6 +26,10 @@ RENDER_FPS = 30
 FRONT_END_KWARGS = ("render_mode", "render_speed")
 """Keywords the front-ends handle themselves (not fields of PiezoLegsConfig)."""
 
+_ONE = np.array(1.0)  # the clip bounds as 0-d arrays (no Python float conversion per call)
+_NEG_ONE = np.array(-1.0)
+_ONE.flags.writeable = _NEG_ONE.flags.writeable = False
+
 _REAL_KINDS = "iuf"  # numpy dtype kinds of real numbers: signed, unsigned, float
 
 
@@ -43,9 +47,12 @@ def check_actions(actions, shape: tuple[int, ...], name: str = "action") -> np.n
     Rejected with ``ValueError``: a wrong shape, NaN or inf.
     """
     if type(actions) is np.ndarray and actions.dtype.kind == "f" \
-            and actions.shape == shape and np.isfinite(actions).all():  # the common case
+            and actions.shape == shape:  # the common case
         a = actions.astype(np.float64)
-        return np.minimum(np.maximum(a, -1.0, out=a), 1.0, out=a)
+        # finite when the sum of squares is (one BLAS call; a NaN or inf makes it NaN or
+        # inf, and so can an overflow of huge finite values: those take the full check)
+        if math.isfinite(np.vdot(a, a)):
+            return np.minimum(np.maximum(a, _NEG_ONE, out=a), _ONE, out=a)
     try:
         a = np.asarray(actions)
     except (TypeError, ValueError) as e:  # ragged nested lists
