@@ -144,12 +144,12 @@ class RampPlayer:
         # play()'s constants, as float64 0-d arrays (an array operand skips the conversion of
         # a Python float, a few hundred ns per operation on the single env's path; the
         # arithmetic is the same): 1, span / 2, voltage_min, -max_dv, max_dv, and the ramp's
-        # fractions j / n of the period at the substep boundaries j = 1 .. n, (n, 1, 1, 1)
+        # fractions j / n of the period at the inner substep boundaries j = 1 .. n - 1
         n = self.substeps
-        frac = np.array([j / n for j in range(1, n)] + [1.0]).reshape(n, 1, 1, 1)
         object.__setattr__(self, "_consts", tuple(
             np.array(x) for x in (1.0, 0.5 * self.limits.span, self.limits.voltage_min,
-                                  -self.max_dv, self.max_dv)) + (frac,))
+                                  -self.max_dv, self.max_dv))
+            + (tuple(np.array(j / n) for j in range(1, n)),))
 
     @property
     def max_dv(self) -> float:
@@ -171,11 +171,13 @@ class RampPlayer:
         clipped = np.add.reduce(np.abs(d - dv), 1)  # (target - u0 - dv).sum(axis=1)
         n = self.substeps
         m, c = u0.shape
-        u0c = u0.reshape(m, 1, c)
         volts = np.empty((n + 1, m, copies, c))
-        volts[0] = u0c
-        np.add(u0c, dv.reshape(m, 1, c) * frac, out=volts[1:])  # u0 + dv (j / n); u0 + dv
-        return volts.reshape(n + 1, m, copies * c), volts[n, :, 0].copy(), clipped
+        volts[0] = u0.reshape(m, 1, c)  # (each row into every copy: one broadcast copy)
+        for j in range(1, n):  # a few substeps; vectorised over motors and outputs
+            volts[j] = (u0 + dv * frac[j - 1]).reshape(m, 1, c)
+        u1 = u0 + dv
+        volts[n] = u1.reshape(m, 1, c)
+        return volts.reshape(n + 1, m, copies * c), u1, clipped
 
 
 @lru_cache(maxsize=16)
