@@ -84,6 +84,8 @@ def test_fixed_target_and_load_for_evaluation():
     ({"error_weight": -1.0}, "error_weight"),
     ({"tolerance_bonus": "1"}, "tolerance_bonus"),
     ({"observe_log_error": 1}, "observe_log_error"),
+    ({"progress_weight": -1.0}, "progress_weight"),
+    ({"progress_weight": float("inf")}, "progress_weight"),
     ({"no_such": 1}, "no_such"),
 ])
 def test_bad_options_raise_naming_the_field(options, field):
@@ -199,6 +201,31 @@ def test_observation_is_error_velocity_and_previous_action():
         np.testing.assert_allclose(obs, [(1e-5 - x) * 1e6, (x - prev) / 1e-4 * 1e3, a],
                                    rtol=1e-6)
         prev = x
+
+
+def test_progress_term_telescopes():
+    """reward_progress = w (|e| one step before - |e| now) (closed form from the info's
+    errors, 1e-9 relative) and sums over an episode to w (|d| - |e_end|) (telescoping, to
+    1e-9 of w |d|); with the default weight 0 it is exactly 0 and the reward unchanged."""
+    w, d = 1e6, 3e-6
+    env = gym.make(ID, load=1.0, task_options={"target": d, "progress_weight": w})
+    env.reset(seed=0)
+    rng = np.random.default_rng(2)
+    prev, total = d, 0.0
+    for _ in range(60):
+        _, r, _, _, info = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
+        e = info["error_m"]
+        assert info["reward_progress"] == pytest.approx(w * (abs(prev) - abs(e)), rel=1e-9,
+                                                        abs=1e-12)
+        assert r == pytest.approx(info["reward_error"] + info["reward_bonus"]
+                                  + info["reward_progress"] + info["reward_energy"]
+                                  + info["reward_clip"], rel=1e-12, abs=1e-12)
+        prev, total = e, total + info["reward_progress"]
+    assert total == pytest.approx(w * (d - abs(prev)), abs=1e-9 * w * d)
+    plain = gym.make(ID, load=1.0, task_options={"target": d})
+    plain.reset(seed=0)
+    _, _, _, _, info = plain.step(np.array([0.5], np.float32))
+    assert info["reward_progress"] == 0.0
 
 
 def test_log_error_observation():

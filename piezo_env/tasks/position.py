@@ -7,6 +7,7 @@ the controller sees the position error from the encoder and must bring the rod w
 
     reward_error = -error_weight * log10(1 + |e| / tolerance)
     reward_bonus = tolerance_bonus if |e| <= tolerance else 0
+    reward_progress = progress_weight * (|e| one step before - |e|)
     reward_energy = -energy_weight * electrical energy over the step [mJ]
     reward_clip = -clip_weight * volts cut off by the driver limits
 
@@ -66,6 +67,12 @@ class PositionOptions:
     """Weight of the log-scaled error term [-/step], [0, 1e6]."""
     tolerance_bonus: float = 1.0
     """Reward per step with the error inside the tolerance [-/step], [0, 1e6]."""
+    progress_weight: float = 0.0
+    """Weight of the progress term w (|e_before| - |e_after|) per step [1/m], [0, 1e9]
+    (1e6: 1 per um of progress). Over an episode it sums to w (|d| - |e_end|) whatever the
+    path, so it changes what is optimal only through discounting, which makes early
+    progress worth more: it gives large moves the urgency that the log error term, flat
+    at large errors, lacks."""
     observe_log_error: bool = False
     """Also observe the error on a log scale, sign(e) log10(1 + |e| / tolerance) [-]
     (after the linear error): it resolves nanometres near the target where the linear
@@ -79,6 +86,7 @@ class PositionOptions:
             check_number("target", self.target, -1.0, 1.0, "m")
         check_number("error_weight", self.error_weight, 0.0, 1e6)
         check_number("tolerance_bonus", self.tolerance_bonus, 0.0, 1e6)
+        check_number("progress_weight", self.progress_weight, 0.0, 1e9, "1/m")
         if not isinstance(self.observe_log_error, bool | np.bool_):
             raise ValueError(f"observe_log_error = {self.observe_log_error!r} is invalid: it "
                              "must be True or False")
@@ -112,6 +120,7 @@ class MoveMetrics:
         self.tolerance = float(tolerance)
         self.target = np.zeros(n)
         self.error = np.zeros(n)
+        self.prev_error = np.zeros(n)
         self.settle_time = np.full(n, np.inf)
         self.overshoot = np.zeros(n)
         self.final_error = np.zeros(n)
@@ -124,6 +133,7 @@ class MoveMetrics:
         target = np.asarray(target, float)
         self.target[idx] = target
         self.error[idx] = target
+        self.prev_error[idx] = target
         self.settle_time[idx] = np.inf
         self.overshoot[idx] = 0.0
         self.final_error[idx] = np.abs(target)
@@ -143,6 +153,7 @@ class MoveMetrics:
         d = np.sign(self.target)
         past = np.where(d != 0.0, -d * e, np.abs(e))
         self.overshoot = np.maximum(self.overshoot, past)
+        self.prev_error = self.error
         self.error = e.copy()
         self.final_error = np.abs(e)
         self.energy = self.energy + energy
@@ -173,9 +184,10 @@ class PositionTask(Task):
 
     name = "position"
     Options = PositionOptions
-    step_info_keys = ("reward_error", "reward_bonus", "reward_energy", "reward_clip",
-                      "target_m", "error_m", "final_error_m", "overshoot_m", "settle_time_s",
-                      "hold_rms_error_m", "electrical_energy_j", "load_n", "time_s")
+    step_info_keys = ("reward_error", "reward_bonus", "reward_progress", "reward_energy",
+                      "reward_clip", "target_m", "error_m", "final_error_m", "overshoot_m",
+                      "settle_time_s", "hold_rms_error_m", "electrical_energy_j", "load_n",
+                      "time_s")
 
     def __init__(self, config):
         super().__init__(config)
@@ -237,10 +249,11 @@ class PositionTask(Task):
         err = np.abs(self.state(core).error)
         r_error = -o.error_weight * np.log10(1.0 + err / o.tolerance)
         r_bonus = np.where(err <= o.tolerance, o.tolerance_bonus, 0.0)
+        r_progress = o.progress_weight * (np.abs(self.state(core).prev_error) - err)
         r_energy, r_clip = self.driver_penalties(rec)
-        return r_error + r_bonus + r_energy + r_clip, {
-            "reward_error": r_error, "reward_bonus": r_bonus, "reward_energy": r_energy,
-            "reward_clip": r_clip}
+        return r_error + r_bonus + r_progress + r_energy + r_clip, {
+            "reward_error": r_error, "reward_bonus": r_bonus, "reward_progress": r_progress,
+            "reward_energy": r_energy, "reward_clip": r_clip}
 
     def terminated(self, core) -> np.ndarray:
         return np.abs(core.state.rod_x) > self.config.travel
