@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -397,6 +398,23 @@ def from_dict(data: dict, where: str = "<config>") -> TrainConfig:
     return cfg
 
 
+class YamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader that also reads every exponent float (``1e5``, ``3e-4``,
+    ``1.0e5``) as a number, as YAML 1.2 does; PyYAML's YAML 1.1 rules read those without
+    a dot or without the exponent's sign as strings."""
+
+
+YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+.0123456789"))
+
+
+def read_yaml(text: str):
+    """``text`` parsed with :class:`YamlLoader` (yaml.YAMLError on bad YAML)."""
+    return yaml.load(text, Loader=YamlLoader)  # noqa: S506 - a SafeLoader subclass
+
+
 def parse_override(item: str) -> tuple[str, Any]:
     """'a.b=value' -> ('a.b', YAML value)."""
     if "=" not in item:
@@ -404,7 +422,7 @@ def parse_override(item: str) -> tuple[str, Any]:
     key, raw = item.split("=", 1)
     key = key.strip()
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
+        value = read_yaml(raw) if raw.strip() else None
     except yaml.YAMLError as e:
         raise ConfigError(f"--set {item!r}: value is not valid YAML: {e}") from None
     return key, value
@@ -440,7 +458,7 @@ def load_config(path, overrides: list[str] | None = None) -> TrainConfig:
     except OSError as e:
         raise ConfigError(f"config file {path} cannot be read: {e.strerror or e}") from None
     try:
-        data = yaml.safe_load(text) or {}
+        data = read_yaml(text) or {}
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(data, dict):

@@ -71,6 +71,21 @@ def test_overrides_and_round_trip(tmp_path, tiny_config):
     assert yaml.safe_load(out.read_text())["ppo"]["n_epochs"] == 3
 
 
+def test_exponent_floats_read_as_numbers(tmp_path, tiny_config):
+    """'1e5', '3e-4' and '1.0e5' are floats (YAML 1.2), in --set and in files, where
+    PyYAML's YAML 1.1 rules would make them strings and the range check reject them."""
+    cfg = load_config(tiny_config, ["ppo.learning_rate=3e-4", "env.load=2e0"])
+    assert cfg.ppo.learning_rate == 3e-4 and cfg.env["load"] == 2.0
+    path = tmp_path / "exp.yaml"
+    path.write_text(tiny_config.read_text() + "\nclip_note: 1.0e5\n")
+    with pytest.raises(ConfigError, match="clip_note"):  # still checked as a key
+        load_config(path)
+    from agents.rl.config import read_yaml
+
+    assert read_yaml("[1e5, 1.0e5, .5e1, -2E+3, 1e, e5, 12, 1.5]") == [
+        1e5, 1e5, 5.0, -2000.0, "1e", "e5", 12, 1.5]
+
+
 def test_override_bad_key_names_it(tiny_config):
     with pytest.raises(ConfigError, match="'ppo.n_epoch'.*'ppo.n_epochs'"):
         load_config(tiny_config, ["ppo.n_epoch=3"])

@@ -11,7 +11,7 @@ from typing import Any
 
 import yaml
 
-from agents.rl.config import ConfigError, TrainConfig, all_keys, from_dict
+from agents.rl.config import ConfigError, TrainConfig, all_keys, from_dict, read_yaml
 
 __all__ = ["SweepError", "build_config"]
 
@@ -69,7 +69,7 @@ def _read_yaml(path: Path, what: str) -> dict:
     if not path.is_file():
         raise SweepError(f"{what} {path} does not exist")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = read_yaml(path.read_text()) or {}
     except yaml.YAMLError as e:
         raise SweepError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(data, dict):
