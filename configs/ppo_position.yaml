@@ -2,7 +2,7 @@
 # a drawn target (1-200 um, log-uniform, both signs) under a drawn weight (0-6 N, observed)
 # and hold it within +/- 10 nm; one microstep-rate action every 100 us, 800 steps per
 # episode. The reward is the task's default (log10 error + in-band bonus, docs/tasks.md).
-# About 2.5 M steps: ~7 min per seed on 2 cores (~6-7 k steps/s).
+# 3 M steps: ~5 min per seed on one core (~10 k steps/s with the numba backend).
 # What the short trials showed (1 M steps each, seed 0, eval mean reward of 8 episodes):
 # * n_epochs 5, batch 4096, gamma 0.995 (the first guess): flat, -2960 -> -3200 at 0.5 M;
 #   the policy learned one constant upward rate (the average hold bias under load) and
@@ -17,12 +17,21 @@
 # One action's effect on the error is tiny (<= 0.9 um per 100 us against moves of up to
 # 200 um), so the critic has to resolve small differences: more optimisation per sample
 # helped where longer horizons and correlated exploration did not.
+# * adding the log-scaled error to the observation (task_options observe_log_error; the
+#   linear error, normalised over 200 um moves, cannot resolve 10 nm), 2.5 M steps:
+#   15 of 32 held-out moves settle (median settle 11.8 ms of those), against 3 of 32
+#   before; at 0-2 N nearly every move settles, faster than the tuned PMD loop and with a
+#   fifth of its overshoot; at 4-6 N the policy holds at 10-150 nm instead of 10 nm,
+#   and a few 200 um moves stall. 6 M steps: 18 of 32 (median 16.3 ms).
+# * with the progress term (progress_weight 1e5 / 1e6 per m, 3 M steps): 12 / 17 of 32,
+#   no better within one seed's spread; not kept.
 env_id: PiezoLegsPosition-v0
 env:
   load_range: [0.0, 6.0]
   observe_load: true
+  task_options: {observe_log_error: true}
 n_envs: 64
-total_timesteps: 2500000
+total_timesteps: 3000000
 seed: 0
 torch_threads: 1
 checkpoint_freq: 1000000
