@@ -58,7 +58,7 @@ reproduce: $(STAMP)
 # The learned closed-loop controllers: three training seeds of configs/ppo_position.yaml and
 # one of configs/ppo_tracking.yaml, and their evaluation against the tuned PMD baselines
 # and the jog heuristic on the fixed held-out sets (docs/closedloop.md); the results (CSV,
-# JSON, figures) go to results/closedloop/. About 25 min on 2 cores.
+# JSON, figures) go to results/closedloop/. About 16 min on 2 cores.
 # CL_TRAIN_ARGS adds piezo-train options to every training (a quick check:
 # make reproduce-closedloop CL_TRAIN_ARGS="--set total_timesteps=20000" CL_RUNS=runs/clq
 # CL_RESULTS=runs/clq/results).
