@@ -110,8 +110,11 @@ def _cores_idle() -> bool:
     if sample is None:
         st["t"], st["idle"] = now, False
         return False
-    if st["busy"] is not None and sample[0] > st["busy"][0]:
-        others = (sample[1] - st["busy"][1]) / (sample[0] - st["busy"][0])  # cores in use
+    if st["busy"] is not None:
+        span = sample[0] - st["busy"][0]
+        if span < 0.1:  # too short for the 10 ms clock ticks: keep the last verdict
+            return st["idle"]
+        others = (sample[1] - st["busy"][1]) / span  # cores the others used
         st["idle"] = others <= _N_CPUS - 2 + 0.5
     st["t"], st["busy"] = now, sample
     return st["idle"]
@@ -121,6 +124,8 @@ try:
     _N_CPUS = len(os.sched_getaffinity(0))
 except (AttributeError, OSError):
     _N_CPUS = os.cpu_count() or 1
+
+_IDLE["busy"] = _machine_busy()  # the first reference sample: from import on
 
 _PARALLEL_LOCK = threading.Lock()
 # numba's 'workqueue' threading layer aborts the process when two Python threads enter
