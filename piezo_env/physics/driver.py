@@ -27,6 +27,7 @@ from typing import Literal
 
 import numpy as np
 
+from . import compiled
 from .drives import PeriodicDrive
 from .params import MotorParams
 
@@ -93,12 +94,28 @@ def action_to_voltage(a, limits: DriverLimits) -> np.ndarray:
     return limits.voltage_min + (a + 1.0) * (0.5 * limits.span)
 
 
+COMPILED_MIN_SIZE = 256
+"""Sampled drives of at least this many values go through the compiled limiter
+(:mod:`piezo_env.physics.compiled`, the same arithmetic); smaller ones through the numpy
+loop."""
+
+
 def rate_limit(target: np.ndarray, max_step, v0: np.ndarray | None = None) -> np.ndarray:
     """Rate limiter on sampled voltages (T, ...): each sample moves from the previous one
     by at most ``max_step`` [V] towards its target; the first starts from ``v0`` (default:
     the first target)."""
-    out = np.empty_like(target)
     prev = target[0] if v0 is None else np.broadcast_to(v0, target.shape[1:]).astype(float)
+    if COMPILED_MIN_SIZE <= target.size and target.ndim >= 1 and target.dtype == np.float64:
+        shape = target.shape
+        k = int(np.prod(shape[1:], dtype=np.int64))
+        steps = np.broadcast_to(np.asarray(max_step, float), shape[1:])
+        out = compiled.rate_limit_rows(
+            np.ascontiguousarray(target).reshape(shape[0], k),
+            np.ascontiguousarray(prev, dtype=float).reshape(k),
+            np.ascontiguousarray(steps).reshape(k))
+        if out is not None:
+            return out.reshape(shape)
+    out = np.empty_like(target)
     prev = prev + np.clip(target[0] - prev, -max_step, max_step)
     out[0] = prev
     for k in range(1, target.shape[0]):  # sequential by nature; vectorised over outputs

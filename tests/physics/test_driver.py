@@ -29,6 +29,34 @@ def test_rate_limiter_moves_at_most_max_step():
     np.testing.assert_allclose(y, [0, 4, 8, 4, 0, -4], atol=1e-12)
 
 
+def _loop(target, max_step, v0):
+    """The limiter written out sample by sample (the definition)."""
+    prev, out = np.asarray(v0, float), np.empty_like(target)
+    for k in range(target.shape[0]):
+        prev = prev + np.clip(target[k] - prev, -max_step, max_step)
+        out[k] = prev
+    return out
+
+
+@pytest.mark.parametrize("shape", [(400, 7, 4), (1000, 3), (70, 2, 2, 4)])
+def test_compiled_rate_limiter_equals_the_loop_bit_for_bit(shape):
+    """Large drives go through the compiled limiter: equal to the definition's numpy loop
+    bit for bit, for scalar and per-output steps, from v0 and from the first target, and a
+    NaN target stays NaN (it is not clipped into a number)."""
+    from piezo_env.physics import driver
+
+    rng = np.random.default_rng(3)
+    t = rng.uniform(-5, 30, shape)
+    assert t.size >= driver.COMPILED_MIN_SIZE
+    v0 = rng.uniform(0, 24, shape[1:])
+    for step in (0.7, rng.uniform(0.1, 2.0, shape[1:])):
+        np.testing.assert_array_equal(rate_limit(t, step, v0=v0), _loop(t, step, v0))
+        np.testing.assert_array_equal(rate_limit(t, step), _loop(t, step, t[0]))
+    bad = t.copy()
+    bad[5] = np.nan
+    assert np.isnan(rate_limit(bad, 0.7, v0=v0)[5:]).all()
+
+
 def test_slew_rate_is_current_over_capacitance():
     assert LIM.slew_rate(P) == pytest.approx(0.1 / P.channel_capacitance, rel=1e-15)
 
