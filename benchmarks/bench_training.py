@@ -2,25 +2,28 @@
 wall-clock time until the policy first beats the tuned trapezoid at 4 N lifting.
 
 Run: python benchmarks/bench_training.py [--config configs/ppo_quick.yaml]
-     [--max-steps 3000000] [--eval-every 250000] [--fps-steps 100000] [--json PATH]
+     [--max-steps 3000000] [--eval-every 250000] [--fps-steps 100000]
+     [--backends numba] [--json PATH]
 
 * PPO fps: ``--fps-steps`` PPO steps on the piezo config's env (the batched SB3 VecEnv)
   and on CartPole-v1 (SB3 ``make_vec_env(n_envs=8)``, the SB3 PPO defaults with
   n_steps=256; and with the piezo config's PPO settings and env count), timed in the same
-  run on the same machine.
+  run on the same machine; with ``--backends numpy,numba`` the piezo figure once per
+  physics backend.
 * Time to beat: trains the config (one ``learn`` over ``--max-steps``, its schedules as in
   piezo-train) and every ``--eval-every`` steps plays one deterministic episode at
   L0 = 4 N (lifting, nominal motor); its speed over the second half of the episode is
   compared with the tuned trapezoid's at 4 N (the cached baseline sweep of
   ``agents.openloop.baselines`` under the same env limits). Reports the first training wall time
   (the probes' episodes excluded) and step count at which the policy is faster, or that
-  it never was.
+  it never was (``--max-steps 0``: skipped).
 No assertions; prints a table.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -89,6 +92,9 @@ def main(argv=None):
     ap.add_argument("--max-steps", type=int, default=3_000_000)
     ap.add_argument("--eval-every", type=int, default=250_000)
     ap.add_argument("--fps-steps", type=int, default=100_000)
+    ap.add_argument("--backends", default="numba",
+                    help="physics backends whose PPO fps to measure, comma-separated "
+                         "(e.g. numpy,numba); the time to beat uses the first")
     ap.add_argument("--json")
     args = ap.parse_args(argv)
 
@@ -101,8 +107,14 @@ def main(argv=None):
     tuned = tuned_speed_at(cfg)
 
     # --- fps, side by side ---
-    venv = wrap_normalize(make_vec_env(cfg, cfg.n_envs, cfg.seed), cfg)
-    fps_piezo = ppo_fps(build_model(cfg, venv), args.fps_steps)
+    backends = [b for b in args.backends.split(",") if b]
+    fps_by_backend = {}
+    for b in backends:
+        cfg_b = dataclasses.replace(cfg, env={**cfg.env, "backend": b})
+        venv = wrap_normalize(make_vec_env(cfg_b, cfg.n_envs, cfg.seed), cfg_b)
+        fps_by_backend[b] = ppo_fps(build_model(cfg_b, venv), args.fps_steps)
+    fps_piezo = fps_by_backend[backends[0]]
+    cfg = dataclasses.replace(cfg, env={**cfg.env, "backend": backends[0]})
     cart = PPO("MlpPolicy", sb3_make_vec_env("CartPole-v1", n_envs=8, seed=0), n_steps=256,
                seed=0, verbose=0, device="cpu")
     fps_cart = ppo_fps(cart, args.fps_steps)
@@ -140,24 +152,30 @@ def main(argv=None):
                 return False
             return True
 
-    model.learn(args.max_steps, callback=Probe())
+    if args.max_steps > 0:
+        model.learn(args.max_steps, callback=Probe())
     beaten = state["beaten"]
 
     print(f"\nPPO frames/s: PiezoLegs ({cfg.env_id}, {cfg.n_envs} envs) {fps_piezo:,.0f}; "
           f"CartPole-v1 (8 envs, SB3 defaults) {fps_cart:,.0f} (ratio "
           f"{fps_piezo / fps_cart:.2f}); CartPole-v1 with the piezo config's PPO settings "
           f"{fps_cart_same:,.0f} (ratio {fps_piezo / fps_cart_same:.2f})")
-    if beaten:
+    for b, fps in fps_by_backend.items():
+        print(f"  PPO frames/s with the {b} backend: {fps:,.0f}")
+    if args.max_steps <= 0:
+        pass
+    elif beaten:
         print(f"beat the tuned trapezoid at {LOAD} N after {beaten['wall_s']:.1f} s "
               f"({beaten['steps']:,} steps)")
     else:
-        best = max(h["speed_mm_s"] for h in history)
+        best = max((h["speed_mm_s"] for h in history), default=float("nan"))
         print(f"did not beat the tuned trapezoid ({tuned:.2f} mm/s) at {LOAD} N within "
               f"{args.max_steps:,} steps; best {best:.2f} mm/s ({best / tuned:.0%})")
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
         with open(args.json, "w") as f:
             json.dump({"config": args.config, "tuned_mm_s": tuned, "ppo_fps_piezo": fps_piezo,
+                       "ppo_fps_by_backend": fps_by_backend,
                        "ppo_fps_cartpole": fps_cart, "ppo_fps_cartpole_same": fps_cart_same,
                        "beaten": beaten, "history": history},
                       f, indent=2)
