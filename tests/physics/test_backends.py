@@ -302,21 +302,23 @@ def test_parallel_only_on_idle_cores(monkeypatch):
     parallel only while the other processes leave a core idle: with the machine's other
     processes using 0.2 cores of 2, parallel; using 1.5, serial. The results are the
     same bit for bit either way (the kernel's arithmetic does not depend on the split)."""
-    monkeypatch.setattr(NB, "_N_CPUS", 2)
+    from piezo_env.physics.backends import cpu_idle
+
+    monkeypatch.setattr(cpu_idle, "_N_CPUS", 2)
     samples = iter([])
 
     def fake_busy():
         return next(samples)
 
-    monkeypatch.setattr(NB, "_machine_busy", fake_busy)
+    monkeypatch.setattr(cpu_idle, "machine_busy", fake_busy)
     tables, st, volts, cond, rate = _case("stiction", 1024, 2, seed=5)
     assert NB.PARALLEL_MIN_WORK_IDLE <= 1024 * 2 < NB.PARALLEL_MIN_WORK
     out = {}
     for label, rate_others in (("idle", 0.2), ("busy", 1.5)):
         samples = iter([(0.0, 0.0), (1.0, rate_others)])
-        monkeypatch.setattr(NB, "_IDLE", {"t": -1e9, "busy": None, "idle": False})
-        NB._cores_idle()  # first sample: no rate yet
-        NB._IDLE["t"] = -1e9  # the next call measures again
+        monkeypatch.setattr(cpu_idle, "_IDLE", {"t": -1e9, "busy": None, "idle": False})
+        cpu_idle.cores_idle()  # first sample: no rate yet
+        cpu_idle._IDLE["t"] = -1e9  # the next call measures again
         monkeypatch.setattr(NB, "_PARALLEL", {"used": False, "ok": True})
         out[label] = NB.run(tables, st, volts, cond, rate)
         assert NB._PARALLEL["used"] == (label == "idle")
@@ -327,9 +329,11 @@ def test_parallel_only_on_idle_cores(monkeypatch):
 def test_machine_busy_reads_proc():
     """Where /proc exists the sample is (monotonic time, CPU seconds of the others >= 0
     growing no faster than the machine's cores)."""
-    a = NB._machine_busy()
+    from piezo_env.physics.backends import cpu_idle
+
+    a = cpu_idle.machine_busy()
     if a is None:
         pytest.skip("no /proc here")
     sum(range(200_000))
-    b = NB._machine_busy()
+    b = cpu_idle.machine_busy()
     assert b[0] > a[0] and b[1] >= a[1] - 0.05

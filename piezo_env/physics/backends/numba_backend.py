@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import os
 import threading
-import time
 
 import numba as nb
 import numpy as np
@@ -52,7 +51,7 @@ from ..kernel import (
     MotorTables,
     StepOutputs,
 )
-from . import RunResult
+from . import RunResult, cpu_idle
 
 __all__ = ["step", "run", "PARALLEL_MIN_MOTORS", "PARALLEL_MIN_WORK", "PARALLEL_MIN_WORK_IDLE"]
 
@@ -68,64 +67,12 @@ physics steps: serial up to N = 8191."""
 
 PARALLEL_MIN_WORK_IDLE = 2048
 """The threshold instead of :data:`PARALLEL_MIN_WORK` while the other processes on the
-machine leave at least one core idle (see :func:`_cores_idle`): then the pool's threads
+machine leave at least one core idle (see :func:`.cpu_idle.cores_idle`): then the pool's threads
 find free cores and N = 1024 env steps already gain about 1.4 x from two threads."""
 
-IDLE_CHECK_PERIOD = 0.5
-"""How often the idle-core measurement is renewed [s]."""
 
 PARALLEL_CHUNK = 16
 """Motors a thread takes from the shared counter at a time (fewer on small batches)."""
-
-_IDLE = {"t": -1e9, "busy": None, "idle": False}
-
-
-def _machine_busy() -> tuple[float, float] | None:
-    """(wall clock [s], CPU seconds used by the other processes of the machine so far),
-    from /proc (None where it is not available)."""
-    try:
-        with open("/proc/stat", "rb") as fh:
-            fields = fh.readline().split()[1:]
-        with open("/proc/self/stat", "rb") as fh:
-            own = fh.read().rsplit(b")", 1)[1].split()
-    except OSError:
-        return None
-    tick = os.sysconf("SC_CLK_TCK")
-    vals = [int(v) for v in fields]
-    # user nice system [idle iowait] irq softirq steal; guest time is already in user
-    busy = sum(vals[:8]) - vals[3] - (vals[4] if len(vals) > 4 else 0)
-    own_busy = int(own[11]) + int(own[12])  # utime + stime of this process, every thread
-    return time.monotonic(), (busy - own_busy) / tick
-
-
-def _cores_idle() -> bool:
-    """Whether the machine's other processes left at least one core (beyond the one this
-    process runs on) idle over the last :data:`IDLE_CHECK_PERIOD`. This process's own
-    threads are not counted, so running in parallel does not turn itself off."""
-    now = time.monotonic()
-    st = _IDLE
-    if now - st["t"] < IDLE_CHECK_PERIOD:
-        return st["idle"]
-    sample = _machine_busy()
-    if sample is None:
-        st["t"], st["idle"] = now, False
-        return False
-    if st["busy"] is not None:
-        span = sample[0] - st["busy"][0]
-        if span < 0.1:  # too short for the 10 ms clock ticks: keep the last verdict
-            return st["idle"]
-        others = (sample[1] - st["busy"][1]) / span  # cores the others used
-        st["idle"] = others <= _N_CPUS - 2 + 0.5
-    st["t"], st["busy"] = now, sample
-    return st["idle"]
-
-
-try:
-    _N_CPUS = len(os.sched_getaffinity(0))
-except (AttributeError, OSError):
-    _N_CPUS = os.cpu_count() or 1
-
-_IDLE["busy"] = _machine_busy()  # the first reference sample: from import on
 
 _PARALLEL_LOCK = threading.Lock()
 # numba's 'workqueue' threading layer aborts the process when two Python threads enter
@@ -971,7 +918,7 @@ def run(
     ft = e((2, m, N_LEGS, 2))
     work = m * n_steps
     if m < PARALLEL_MIN_MOTORS or not _PARALLEL["ok"] or work < PARALLEL_MIN_WORK_IDLE or (
-            work < PARALLEL_MIN_WORK and not (_N_CPUS > 1 and _cores_idle())):
+            work < PARALLEL_MIN_WORK and not cpu_idle.cores_idle()):
         # the scratch is the tables' own, reused call after call: the kernel holds the GIL
         # (no nogil), so no two calls share it at once, and nothing handed out views it
         _run_serial(pr.tb, volts, rates, load, preload, mass, f.slope, f.mu_max, f.scale,
