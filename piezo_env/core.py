@@ -21,6 +21,7 @@ from .physics.drives import CHANNEL_OF_ELECTRODE
 from .physics.kernel import Conditions, MotorState, motor_tables
 from .physics.params import GRAVITY
 from .physics.rollout import rollout
+from .physics.scalars import const
 from .physics.sensors import counter_normal
 from .tasks import LOAD_MAX, make_task
 
@@ -28,7 +29,7 @@ __all__ = ["PiezoLegsCore", "StepRecord"]
 
 assert np.array_equal(CHANNEL_OF_ELECTRODE, [0, 1, 2, 3, 0, 1, 2, 3])  # see step()
 
-_ONE = np.array(1, np.int64)  # (a 0-d array operand: no conversion of a Python int)
+_ONE = const(1, np.int64)
 _new = tuple.__new__  # a named tuple without its constructor's argument handling
 
 
@@ -108,7 +109,7 @@ class PiezoLegsCore:
         # constants of the step path
         self._copies = 2 if self.n_out == 4 else 1
         """Copies of the driver outputs side by side on the electrodes (the wiring)."""
-        self._period = np.array(c.control_period)
+        self._period = const(c.control_period)
         """The control period [s] as a 0-d float64 array."""
         self._plain_sensor = self.encoder is None and c.position_noise == 0.0
         """The position reading is the rod position (plus zero noise)."""
@@ -297,13 +298,13 @@ class PiezoLegsCore:
                                      backend=self._backend, rate=rate)
         self.state = st
         self.u = u1
-        self.tip, self.normal, self.friction = out[2], out[4], out[5]  # tip, normal, friction
+        self.tip, self.normal, self.friction = out.tip, out.normal, out.friction
         self.prev_action = a
         # (dur: the duration as a float64 array, 0-d for a fixed period: the same arithmetic
         # as the Python float, without its conversion in every operation)
         self.t = self.t + dur
         self.steps = self.steps + _ONE
-        x = st[1]  # rod_x
+        x = st.rod_x
         x_meas = x + self._zero_noise if self._plain_sensor else self._measure(x)
         self.v_meas = (x_meas - self.x_meas) / dur
         self.x_meas = x_meas

@@ -14,6 +14,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .physics.scalars import const
+
 __all__ = ["RENDER_MODES", "RENDER_FPS", "FRONT_END_KWARGS", "check_actions", "check_seed",
     "seeds_for", "options_for", "check_render", "split_front_end_kwargs", "FrameClock"]
 
@@ -26,9 +28,7 @@ RENDER_FPS = 30
 FRONT_END_KWARGS = ("render_mode", "render_speed")
 """Keywords the front-ends handle themselves (not fields of PiezoLegsConfig)."""
 
-_ONE = np.array(1.0)  # the clip bounds as 0-d arrays (no Python float conversion per call)
-_NEG_ONE = np.array(-1.0)
-_ONE.flags.writeable = _NEG_ONE.flags.writeable = False
+_ONE, _NEG_ONE = const(1.0), const(-1.0)  # the action bounds
 
 _REAL_KINDS = "iuf"  # numpy dtype kinds of real numbers: signed, unsigned, float
 

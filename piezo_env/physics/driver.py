@@ -30,6 +30,7 @@ import numpy as np
 from . import compiled
 from .drives import PeriodicDrive
 from .params import MotorParams
+from .scalars import const
 
 __all__ = [
     "DriverLimits",
@@ -105,7 +106,7 @@ def rate_limit(target: np.ndarray, max_step, v0: np.ndarray | None = None) -> np
     by at most ``max_step`` [V] towards its target; the first starts from ``v0`` (default:
     the first target)."""
     prev = target[0] if v0 is None else np.broadcast_to(v0, target.shape[1:]).astype(float)
-    if COMPILED_MIN_SIZE <= target.size and target.ndim >= 1 and target.dtype == np.float64:
+    if target.size >= COMPILED_MIN_SIZE and target.dtype == _F64:
         shape = target.shape
         k = int(np.prod(shape[1:], dtype=np.int64))
         steps = np.broadcast_to(np.asarray(max_step, float), shape[1:])
@@ -158,15 +159,13 @@ class RampPlayer:
     """Physics steps per control period."""
 
     def __post_init__(self):
-        # play()'s constants, as float64 0-d arrays (an array operand skips the conversion of
-        # a Python float, a few hundred ns per operation on the single env's path; the
-        # arithmetic is the same): 1, span / 2, voltage_min, -max_dv, max_dv, and the ramp's
-        # fractions j / n of the period at the inner substep boundaries j = 1 .. n - 1
+        # play()'s constants (:mod:`.scalars`): 1, span / 2, voltage_min, -max_dv, max_dv,
+        # and the ramp's fractions j / n of the period at the inner substeps j = 1 .. n - 1
         n = self.substeps
         object.__setattr__(self, "_consts", tuple(
-            np.array(x) for x in (1.0, 0.5 * self.limits.span, self.limits.voltage_min,
-                                  -self.max_dv, self.max_dv))
-            + (tuple(np.array(j / n) for j in range(1, n)),))
+            const(x) for x in (1.0, 0.5 * self.limits.span, self.limits.voltage_min,
+                               -self.max_dv, self.max_dv))
+            + (tuple(const(j / n) for j in range(1, n)),))
 
     @property
     def max_dv(self) -> float:

@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from ..physics.scalars import const
+
 if TYPE_CHECKING:
     from ..config import PiezoLegsConfig
     from ..core import PiezoLegsCore, StepRecord
@@ -27,8 +29,8 @@ __all__ = ["ObsField", "Task", "NoOptions", "LOAD_MAX", "prev_action_field", "lo
 LOAD_MAX = 50.0
 """Upper bound of any hanging weight [N] (far beyond the motor's ~8 N stall)."""
 
-_MILLI = np.array(1e3)  # J -> mJ, a 0-d array (see Task.__init__)
-_MILLI.flags.writeable = False
+MILLI = const(1e3)
+"""J -> mJ (and m/s -> mm/s), a 0-d constant of the step path."""
 
 
 class ObsField(NamedTuple):
@@ -109,8 +111,8 @@ class Task(ABC):
             layout.append((f.read, j, f.size))
             j += f.size
         self._layout = tuple(layout)
-        self._neg_energy_weight = np.array(-config.energy_weight)
-        self._neg_clip_weight = np.array(-config.clip_weight)
+        self._neg_energy_weight = const(-config.energy_weight)
+        self._neg_clip_weight = const(-config.clip_weight)
         self._waveform = config.action_mode == "waveform"
         self._t_end = config.episode_duration * (1.0 - 1e-12)
 
@@ -177,7 +179,7 @@ class Task(ABC):
     def driver_penalties(self, rec: StepRecord) -> tuple[np.ndarray, np.ndarray]:
         """(reward_energy, reward_clip) (N,): -energy_weight per mJ drawn over the step and
         -clip_weight per volt the driver limits cut off (the config's weights)."""
-        return (self._neg_energy_weight * (rec.energy * _MILLI),
+        return (self._neg_energy_weight * (rec.energy * MILLI),
                 self._neg_clip_weight * rec.clipped)
 
     @abstractmethod

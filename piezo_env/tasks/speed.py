@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..physics.scalars import const
+from .base import MILLI as _MILLI
 from .base import ObsField, Task, load_field, prev_action_field
 
 __all__ = ["SpeedTask", "OBS_VELOCITY_RANGE", "OBS_POSITION_RANGE", "OBS_TIP_RANGE",
@@ -25,16 +27,7 @@ OBS_FORCE_RANGE = 1e4
 """Observed contact forces saturate at 1e4 N (the largest preload)."""
 
 
-def _const(x: float) -> np.ndarray:
-    """x as a read-only float64 0-d array: the same arithmetic as the Python float, without
-    its conversion in every operation (a few hundred ns on the single env's path)."""
-    a = np.array(x, np.float64)
-    a.flags.writeable = False
-    return a
-
-
-_MILLI = _const(1e3)
-_MICRO = _const(1e6)
+_MICRO = const(1e6)
 _OMEGA: dict[float, np.ndarray] = {}  # clock frequency -> 2 pi f [rad/s]
 
 
@@ -42,7 +35,7 @@ def _omega(k) -> np.ndarray:
     f = k.config.clock_frequency
     w = _OMEGA.get(f)
     if w is None:
-        w = _OMEGA[f] = _const(2.0 * np.pi * f)
+        w = _OMEGA[f] = const(2.0 * np.pi * f)
     return w
 
 
@@ -89,8 +82,8 @@ class SpeedTask(Task):
 
     def __init__(self, config):
         self.sign = 1.0 if config.direction == "lift" else -1.0
-        self._sign = _const(self.sign)
-        self._travel = _const(config.travel)
+        self._sign = const(self.sign)
+        self._travel = const(config.travel)
         super().__init__(config)
 
     def observation_spec(self) -> tuple[ObsField, ...]:
