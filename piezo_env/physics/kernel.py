@@ -248,7 +248,4 @@ def motor_tables(params: MotorParams, dt, friction: str = DEFAULT_FRICTION) -> M
         with threadpool_limits(1, user_api="blas"):
             return MotorTables(params, dt, friction)
 
-    tables = model_cache.load_or_build(key, build)
-    if not isinstance(tables, MotorTables):  # a foreign object under our name: rebuild
-        tables = build()
-    return tables
+    return model_cache.load_or_build(key, build)

@@ -93,9 +93,7 @@ def load_or_build(key: str | None, build):
             stored_key, obj = pickle.load(f)
         if stored_key == key:
             return obj
-    except FileNotFoundError:
-        pass
-    except Exception:  # noqa: BLE001 - a damaged or foreign file: rebuild and replace it
+    except Exception:  # noqa: BLE001 - missing, damaged or foreign: (re)build and store
         pass
     obj = build()
     _store(path, key, obj)
