@@ -87,9 +87,14 @@ class PositionOptions:
         check_number("error_weight", self.error_weight, 0.0, 1e6)
         check_number("tolerance_bonus", self.tolerance_bonus, 0.0, 1e6)
         check_number("progress_weight", self.progress_weight, 0.0, 1e9, "1/m")
-        if not isinstance(self.observe_log_error, bool | np.bool_):
-            raise ValueError(f"observe_log_error = {self.observe_log_error!r} is invalid: it "
-                             "must be True or False")
+        check_flag("observe_log_error", self.observe_log_error)
+
+
+def check_flag(name: str, value) -> bool:
+    """``value`` as a bool, or ValueError naming the field."""
+    if not isinstance(value, bool | np.bool_):
+        raise ValueError(f"{name} = {value!r} is invalid: it must be True or False")
+    return bool(value)
 
 
 def draw_target(rng: np.random.Generator, target_min: float, target_max: float) -> float:
