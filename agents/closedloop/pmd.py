@@ -109,8 +109,25 @@ def _check(name, value, lo=0.0, hi=np.inf, lo_open=False):
     return float(a) if a.ndim == 0 else a
 
 
+class _GainsBase:
+    """What both gain sets share: every field checked (finite, >= 0; the names in
+    ``_POSITIVE`` > 0), ``replace`` and ``to_dict``."""
+
+    _POSITIVE: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            _check(f.name, getattr(self, f.name), lo_open=f.name in self._POSITIVE)
+
+    def replace(self, **kw):
+        return dataclasses.replace(self, **kw)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
 @dataclass(frozen=True)
-class PMDGains:
+class PMDGains(_GainsBase):
     """Gains and limits of the target-mode loop (SI units; defaults: the tuned set for the
     position task is in configs/closedloop/position.yaml, :func:`load_gains` reads it).
 
@@ -150,20 +167,11 @@ class PMDGains:
     microstep_length: float = MICROSTEP_LENGTH["delta"]
     """Nominal rod advance per microstep [m], r = v / microstep_length."""
 
-    def __post_init__(self):
-        for f in dataclasses.fields(self):
-            lo_open = f.name in ("v_max", "a_max", "v_fine", "microstep_length")
-            _check(f.name, getattr(self, f.name), lo_open=lo_open)
-
-    def replace(self, **kw) -> PMDGains:
-        return dataclasses.replace(self, **kw)
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+    _POSITIVE = ("v_max", "a_max", "v_fine", "microstep_length")
 
 
 @dataclass(frozen=True)
-class PMDSpeedGains:
+class PMDSpeedGains(_GainsBase):
     """Gains of the speed-mode loop: v = ff v_ref + kp e_v + ki integral(e_v dt)
     - kd dv/dt [m/s], e_v = reference - speed estimate [m/s]; |v| <= v_max; |dv/dt| of the
     command <= accel (0: no limit)."""
@@ -187,16 +195,7 @@ class PMDSpeedGains:
     microstep_length: float = MICROSTEP_LENGTH["delta"]
     """Nominal rod advance per microstep [m]."""
 
-    def __post_init__(self):
-        for f in dataclasses.fields(self):
-            lo_open = f.name in ("v_max", "microstep_length")
-            _check(f.name, getattr(self, f.name), lo_open=lo_open)
-
-    def replace(self, **kw) -> PMDSpeedGains:
-        return dataclasses.replace(self, **kw)
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+    _POSITIVE = ("v_max", "microstep_length")
 
 
 def _clamp_integral(integral, ki, limit):
