@@ -111,7 +111,11 @@ class PiezoLegsConfig:
     load: float | None = None
     """Fixed hanging weight L0 [N], [0, 50]; None: drawn per episode from load_range."""
     load_range: tuple = (0.0, 6.0)
-    """(low, high) of the uniform per-episode draw of L0 [N], 0 <= low <= high <= 50."""
+    """(low, high) of the per-episode draw of L0 [N], 0 <= low <= high <= 50."""
+    load_skew: float = 1.0
+    """Shape of the L0 draw, [0.1, 10]: L0 = low + (high - low) * u**load_skew with u
+    uniform on [0, 1). 1: uniform; above 1 light loads are drawn more often (2: a quarter of
+    the draws fall in the lowest 1/16 of the range), below 1 heavy ones."""
     direction: Literal["lift", "lower"] = "lift"
     """Task direction: 'lift' (move the weight up, +x) or 'lower' (move it down)."""
     voltage_min: float = 0.0
@@ -202,6 +206,7 @@ class PiezoLegsConfig:
         if lo > hi:
             raise ValueError(f"load_range = {lr!r} is invalid: low must not exceed high")
         object.__setattr__(self, "load_range", (lo, hi))
+        object.__setattr__(self, "load_skew", _number("load_skew", self.load_skew, 0.1, 10.0))
         _choice("direction", self.direction, ("lift", "lower"))
         vmin = _number("voltage_min", self.voltage_min, -100.0, 100.0, "V")
         vmax = _number("voltage_max", self.voltage_max, -100.0, 100.0, "V")

@@ -165,7 +165,8 @@ def simulate(
         state = res.state
         if res.records:
             rec.append(res.records)
-    outputs = StepOutputs(*(np.concatenate([r[f] for r in rec]) for f in StepOutputs._fields))
+    outputs = StepOutputs(*(rec[0][f] if len(rec) == 1 else np.concatenate([r[f] for r in rec])
+                            for f in StepOutputs._fields))
     t = np.arange(1, n_rec + 1) * record_every * dt
     return SimResult(t, outputs, drive, cond.load, state)
 

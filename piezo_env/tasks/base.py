@@ -156,9 +156,20 @@ class Task(ABC):
         return cls.Options(**options)
 
     # --- episode ---
-    @abstractmethod
     def reset_load(self, rng: np.random.Generator) -> float:
-        """The hanging weight L0 [N] of a new episode (no reset option given)."""
+        """The hanging weight L0 [N] of a new episode (no reset option given): the fixed
+        ``load``, else a draw from ``load_range`` (:meth:`draw_load`)."""
+        c = self.config
+        return c.load if c.load is not None else self.draw_load(rng)
+
+    def draw_load(self, rng: np.random.Generator) -> float:
+        """One hanging weight [N] from ``load_range``: ``low + (high - low) * u**load_skew``
+        with ``u`` uniform on [0, 1) (``load_skew = 1``: uniform)."""
+        c = self.config
+        if c.load_skew == 1.0:
+            return rng.uniform(*c.load_range)
+        lo, hi = c.load_range
+        return lo + (hi - lo) * rng.random() ** c.load_skew
 
     def draw(self, rng: np.random.Generator) -> dict[str, float]:
         """This task's own per-episode draws for one motor (after the load), name -> value."""

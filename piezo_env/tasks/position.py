@@ -229,10 +229,6 @@ class PositionTask(Task):
             st = core.task_state = MoveMetrics(core.num_envs, self.options.tolerance)
         return st
 
-    def reset_load(self, rng: np.random.Generator) -> float:
-        c = self.config
-        return c.load if c.load is not None else rng.uniform(*c.load_range)
-
     def draw(self, rng: np.random.Generator) -> dict[str, float]:
         o = self.options
         if o.target is not None:

@@ -113,10 +113,6 @@ class SpeedTask(Task):
             spec.append(load_field())
         return tuple(spec)
 
-    def reset_load(self, rng: np.random.Generator) -> float:
-        c = self.config
-        return c.load if c.load is not None else rng.uniform(*c.load_range)
-
     def reward(self, core, rec) -> tuple[np.ndarray, dict]:
         r_speed = self._sign * rec.rod_speed * _MILLI
         r_energy, r_clip = self.driver_penalties(rec)

@@ -277,10 +277,6 @@ class TrackingTask(Task):
         return st
 
     # --- episode ---
-    def reset_load(self, rng: np.random.Generator) -> float:
-        c = self.config
-        return c.load if c.load is not None else rng.uniform(*c.load_range)
-
     def draw(self, rng: np.random.Generator) -> dict[str, float]:
         o = self.options
         out: dict[str, float] = {}
@@ -296,7 +292,7 @@ class TrackingTask(Task):
         at = np.sort(rng.integers(first, last + 1, size=o.load_steps))
         for j in range(o.load_steps):
             out[f"load_step_{j}"] = float(at[j])
-            out[f"load_to_{j}"] = rng.uniform(*self.config.load_range)
+            out[f"load_to_{j}"] = self.draw_load(rng)
         return out
 
     def on_reset(self, core, idx, draws) -> None:

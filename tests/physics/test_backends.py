@@ -183,11 +183,12 @@ def test_a_new_law_runs_on_the_compiled_kernel(monkeypatch):
 
 
 def test_bad_inputs_raise():
-    tables, st, volts, cond, rate = _case("slip", 2, 3)
+    tables, st, volts, cond, rate = _case("slip", 3, 3)
     with pytest.raises(IndexError):
-        NB.run(tables, st, volts, cond, np.array([0, 2]))
-    with pytest.raises(ValueError):
-        NB.run(tables, st, volts[:, :1], cond, rate)
+        NB.run(tables, st, volts, cond, np.array([0, 2, 0]))
+    for mod in (NB, NP):  # a motor axis that is neither M nor 1 (shared)
+        with pytest.raises(ValueError, match="volts must have shape"):
+            mod.run(tables, st, volts[:, :2], cond, rate)
 
 
 def test_thread_count_and_batch_size_independence():
@@ -337,3 +338,28 @@ def test_machine_busy_reads_proc():
     sum(range(200_000))
     b = cpu_idle.machine_busy()
     assert b[0] > a[0] and b[1] >= a[1] - 0.05
+
+
+@pytest.mark.parametrize("backend", ("numpy", "numba"))
+def test_shared_voltages_equal_the_per_motor_copy(backend):
+    """Voltages (S + 1, 1, 8) shared by all motors give bit for bit the run of their
+    broadcast copy (S + 1, M, 8); simulate passes a periodic drive that way, and its result
+    equals the same drive given as a per-step electrode function (exact: same values)."""
+    tables, state, volts, cond, _ = _case("stiction", 7, 200)
+    shared = np.ascontiguousarray(volts[:, :1])
+    mod = get_backend(backend)
+    a = mod.run(tables, state, shared, cond, None, 3)
+    b = mod.run(tables, state, np.ascontiguousarray(np.broadcast_to(shared, volts.shape)),
+                cond, None, 3)
+    for name in b.records:
+        np.testing.assert_array_equal(a.records[name], b.records[name], err_msg=name)
+    for name in StepOutputs._fields:
+        np.testing.assert_array_equal(getattr(a.last, name), getattr(b.last, name))
+    np.testing.assert_array_equal(a.energy, b.energy)
+    drive = Trapezoid()
+    loads = np.linspace(0.0, 6.0, 5)
+    s1 = simulate(CAL, drive, loads, 3e-3, backend=backend, record_every=2)
+    s2 = simulate(CAL, drive, loads, 3e-3, backend=backend, record_every=2,
+                  electrodes=drive.electrodes)
+    for name in StepOutputs._fields:
+        np.testing.assert_array_equal(getattr(s1.outputs, name), getattr(s2.outputs, name))

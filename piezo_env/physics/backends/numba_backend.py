@@ -444,9 +444,10 @@ def _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale
     at += n_out
     e_acc = 0.0
     t_rec = 0
+    iv = i if volts.shape[1] > 1 else 0  # (S + 1, 1, 8): one drive for every motor
     for k in range(1, n_steps + 1):
-        v0 = volts[k - 1, i]
-        v1 = volts[k, i]
+        v0 = volts[k - 1, iv]
+        v1 = volts[k, iv]
         # legs: y = [q, q', V0, V1, F0] @ W (q and F0 are in X already)
         for l in range(N_LEGS):
             X[r2, l] = v0[2 * l] * a_i
@@ -701,8 +702,10 @@ def _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale
 @nb.njit(cache=True)
 def _check(volts, rate, n_rates, load, preload, mass, slope, mu_max, scale, act, legs):
     m = legs.shape[0]
-    if volts.ndim != 3 or volts.shape[1] != m or volts.shape[2] != N_ELECTRODES:
-        raise ValueError("volts must have shape (S + 1, M, 8) for the state's M motors")
+    if volts.ndim != 3 or (volts.shape[1] != m and volts.shape[1] != 1) \
+            or volts.shape[2] != N_ELECTRODES:
+        raise ValueError("volts must have shape (S + 1, M, 8) for the state's M motors, or "
+                         "(S + 1, 1, 8) shared by all")
     if rate.shape[0] != m or load.shape[0] != m or preload.shape[0] != m \
             or mass.shape[0] != m or slope.shape[0] != m or mu_max.shape[0] != m \
             or scale.shape[0] != m or act.shape[0] != m:
@@ -880,8 +883,9 @@ def run(
     record_every: int = 0,
     fields: tuple[str, ...] = (),
 ):
-    """S = len(volts) - 1 steps through electrode voltages (S + 1, M, 8) [V] at the step
-    boundaries (see :mod:`piezo_env.physics.backends`), in one compiled call."""
+    """S = len(volts) - 1 steps through electrode voltages (S + 1, M, 8), or (S + 1, 1, 8)
+    shared by all motors, [V] at the step boundaries (see :mod:`piezo_env.physics.backends`),
+    in one compiled call."""
     prep = tables.__dict__.get("_numba_prepared")
     pr = prep[1] if prep is not None and prep[0] is _TOKEN else _prepared(tables)
     legs0, rod_x, rod_v, fz0, slip0, charge0, forces0, pdamp0 = state

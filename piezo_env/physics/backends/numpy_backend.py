@@ -336,9 +336,14 @@ def run(
     record_every: int = 0,
     fields: tuple[str, ...] = (),
 ):
-    """S = len(volts) - 1 steps through electrode voltages (S + 1, M, 8) [V] at the step
-    boundaries (see :mod:`piezo_env.physics.backends`)."""
-    n1, m = volts.shape[0], volts.shape[1]
+    """S = len(volts) - 1 steps through electrode voltages (S + 1, M, 8), or (S + 1, 1, 8)
+    shared by all motors, [V] at the step boundaries (see :mod:`piezo_env.physics.backends`)."""
+    n1, m = volts.shape[0], state.rod_x.shape[0]
+    if volts.ndim != 3 or volts.shape[1] not in (1, m) or volts.shape[2] != 8:
+        raise ValueError(f"volts must have shape (S + 1, {m}, 8) for the state's {m} motors, "
+                         f"or (S + 1, 1, 8) shared by all, got {volts.shape}")
+    if volts.shape[1] != m:  # one drive for all: the same values in every motor's row
+        volts = np.broadcast_to(volts, (n1, m) + volts.shape[2:])
     if n1 < 2:
         raise ValueError(f"volts must hold at least two step boundaries, got {n1}")
     if (n1 - 1) * m >= BLAS_SWITCH_WORK:
