@@ -102,7 +102,8 @@ class PiezoLegsEnv(gym.Env):
     ## Starting state
 
     Motor at rest: legs undeformed, all voltages 0 V, rod at x = 0 with zero velocity. L0 is
-    ``load`` or drawn uniformly from ``load_range`` (0-6 N) with ``np_random``; with
+    ``load`` or drawn from ``load_range`` (0-6 N; uniform unless ``load_skew``) with
+    ``np_random``; with
     ``randomize=True`` the friction scale, preload and actuation are drawn too (see
     :data:`piezo_env.config.RANDOMIZATION`). ``reset(options={"load": L})`` fixes L0 for one
     episode; any other option raises ``ValueError``. Reset info: ``load_n``, ``preload_n``,

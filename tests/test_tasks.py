@@ -74,3 +74,20 @@ def test_a_new_task_runs_in_every_front_end(hold_still):
         assert set(HoldStill.step_info_keys) <= set(infos[0])
     np.testing.assert_array_equal(single, rv)  # the same core under every front-end
     assert all(r <= 0 for r in single)
+
+
+def test_load_skew_shapes_the_load_draw():
+    """L0 = low + (high - low) u**s: with s = 2 the draws below low + (high - low) / 16
+    are those with u < 1/4, a quarter (binomial, 4000 draws: 6 sigma = 0.041); s = 1 is
+    numpy's uniform draw itself, value for value; an out-of-range skew names the field."""
+    from piezo_env.config import PiezoLegsConfig
+    task = SpeedTask(PiezoLegsConfig(load_range=(1.0, 5.0), load_skew=2.0))
+    rng = np.random.default_rng(3)
+    loads = np.array([task.reset_load(rng) for _ in range(4000)])
+    assert loads.min() >= 1.0 and loads.max() < 5.0
+    assert abs(np.mean(loads < 1.0 + 4.0 / 16) - 0.25) < 0.041
+    uniform = SpeedTask(PiezoLegsConfig(load_range=(1.0, 5.0)))
+    a, b = np.random.default_rng(4), np.random.default_rng(4)
+    assert [uniform.reset_load(a) for _ in range(5)] == list(b.uniform(1.0, 5.0, 5))
+    with pytest.raises(ValueError, match=r"load_skew = 0.0 is invalid.*\[0.1, 10\]"):
+        PiezoLegsConfig(load_skew=0.0)
