@@ -151,10 +151,12 @@ def _env_kwargs(pr: PolicyRun) -> dict:
     return resolve.env_kwargs(pr.cfg, randomize=False, load=None)
 
 
-def learned_policy(pr: PolicyRun) -> Callable[[np.ndarray], np.ndarray]:
+def learned_policy(pr: PolicyRun):
     """obs (N, D) -> deterministic actions (N, 1) of the run's model, with its VecNormalize
     statistics applied to the observations (EvalError when the run normalised its
-    observations and the statistics are missing)."""
+    observations and the statistics are missing). A residual run gives its
+    :class:`~agents.closedloop.residual.Residual` (the baseline plus the model's
+    corrections), which the evaluation binds to its env like any controller."""
     from agents.rl.checkpoints import load_model, load_vecnormalize
     from piezo_env.sb3 import make_sb3_vec_env
 
@@ -182,7 +184,10 @@ def learned_policy(pr: PolicyRun) -> Callable[[np.ndarray], np.ndarray]:
             o = norm.normalize_obs(o)
         return model.predict(o, deterministic=True)[0]
 
-    return act
+    from agents.rl.residual_env import residual_of
+
+    residual = residual_of(pr.cfg, act)  # a residual run: its corrections on its baseline
+    return act if residual is None else residual
 
 
 # --------------------------------------------------------------------------- cases

@@ -30,9 +30,11 @@ def env_kwargs_of(cfg: TrainConfig) -> dict:
 
 
 def make_vec_env(cfg: TrainConfig, n_envs: int, seed: int | None, **overrides: Any) -> Any:
-    """The SB3 VecEnv (batched physics) under VecMonitor, from the config's env kwargs."""
+    """The SB3 VecEnv (batched physics) under VecMonitor, from the config's env kwargs;
+    with a residual baseline, its actions are corrections (:mod:`agents.rl.residual_env`)."""
     from stable_baselines3.common.vec_env import VecMonitor
 
+    from agents.rl.residual_env import ResidualVecEnv, residual_of
     from piezo_env.sb3 import make_sb3_vec_env
     from piezo_env.tasks import TASKS
 
@@ -41,6 +43,9 @@ def make_vec_env(cfg: TrainConfig, n_envs: int, seed: int | None, **overrides: A
     keys = tuple(k for k in ("rod_speed_mps", "electrical_power_w", "reward_speed", "time_s")
                  if k in task_keys)  # what the logs and the evaluation read, where given
     venv = make_sb3_vec_env(n_envs, seed=seed, info_keys=keys, **kw)
+    residual = residual_of(cfg)
+    if residual is not None:  # the policy's actions correct a baseline controller
+        venv = ResidualVecEnv(venv, residual)
     return VecMonitor(venv)
 
 

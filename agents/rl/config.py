@@ -42,6 +42,10 @@ DEVICES = ("auto", "cpu", "cuda", "mps")
 """Torch devices of the policy (or 'cuda:N')."""
 
 
+RESIDUAL_TASKS = {"PiezoLegsPosition-v0": "position", "PiezoLegsSpeed-v0": "tracking"}
+"""The env ids a residual baseline exists for -> their task name."""
+
+
 class ConfigError(ValueError):
     """A config key that is unknown or has a value of the wrong type."""
 
@@ -128,6 +132,24 @@ class EvalConfig:
 
 
 @dataclass
+class ResidualConfig:
+    """Residual policy learning on the closed-loop tasks: the policy's action is a
+    correction on top of a baseline controller, the env gets
+    clip(baseline(obs) + scale x action, -1, 1). The policy starts as the baseline (its
+    initial mean action is near 0) and learns what the baseline gets wrong."""
+
+    baseline: Literal["none", "pmd"] = "none"
+    """'none': the policy acts alone; 'pmd': it corrects the PMD loop of the task (target
+    mode on PiezoLegsPosition-v0, speed mode on PiezoLegsSpeed-v0)."""
+    scale: float = 0.5
+    """Env action units per unit of policy action, (0, 2]."""
+    gains: dict[str, Any] = field(default_factory=dict)
+    """The baseline's gains (fields of PMDGains or PMDSpeedGains, SI units); empty: the
+    task's stored tuned gains (configs/closedloop/<task>.yaml), written in here when a
+    run starts, so that the run directory's config.yaml holds the loop it trained on."""
+
+
+@dataclass
 class TrainConfig:
     """One PPO training run."""
 
@@ -160,6 +182,8 @@ class TrainConfig:
     """Observation and reward normalisation."""
     eval: EvalConfig = field(default_factory=EvalConfig)
     """Periodic evaluation."""
+    residual: ResidualConfig = field(default_factory=ResidualConfig)
+    """A baseline controller the policy corrects (closed-loop tasks; default: none)."""
 
     def to_dict(self) -> dict:
         """Plain data (YAML-safe)."""
@@ -388,6 +412,21 @@ def _check_ranges(cfg: TrainConfig, where: str) -> None:
          "a finite number > 0")
     need("eval.freq", e.freq >= 0, "an integer >= 0 (0: no evaluation)")
     need("eval.n_episodes", e.n_episodes >= 1, "an integer >= 1")
+    r = cfg.residual
+    need("residual.scale", finite(r.scale) and 0 < r.scale <= 2, "in (0, 2]")
+    need("residual.baseline", r.baseline == "none" or cfg.env_id in RESIDUAL_TASKS,
+         "'none' for env_id " + repr(cfg.env_id) + " ('pmd' needs one of "
+         + ", ".join(RESIDUAL_TASKS) + ")")
+    if r.gains and r.baseline == "none":
+        raise ConfigError(f"{where}: key 'residual.gains' is set but residual.baseline is "
+                          "'none': there is no baseline to take them")
+    if r.gains:
+        from agents.closedloop.residual import baseline_gains
+
+        try:
+            baseline_gains(RESIDUAL_TASKS[cfg.env_id], r.gains)
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"{where}: key 'residual.gains': {err}") from None
 
 
 def from_dict(data: dict, where: str = "<config>") -> TrainConfig:

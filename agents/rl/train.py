@@ -89,6 +89,7 @@ from agents.rl.config import (
     describe,
     load_config,
 )
+from agents.rl.residual_env import with_baseline_gains
 from agents.rl.signals import EXIT_STATUS, Interrupted, signals_held, stop_on_signals
 
 __all__ = [
@@ -253,6 +254,7 @@ def train(cfg: TrainConfig, run: Path, resume: bool = False,
     from stable_baselines3.common.logger import configure
 
     run = Path(run)
+    cfg = with_baseline_gains(cfg)  # a residual run records the loop it trains on
     if cfg.torch_threads > 0:  # before the model is built: its initial weights depend on it
         torch.set_num_threads(cfg.torch_threads)
     setup = _prepare(cfg, run, resume)

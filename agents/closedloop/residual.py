@@ -1,0 +1,93 @@
+"""Residual control: a learned correction on top of the PMD loop.
+
+The env gets ``clip(baseline(obs) + scale x correction(obs), -1, 1)`` in the microstep
+action mode, where ``baseline`` is the tuned PMD loop of the task (target mode for
+positioning, speed mode for tracking) and ``correction`` a policy's action in [-1, 1]
+(residual policy learning: Johannink et al. 2019, Silver et al. 2018). The same
+:class:`Residual` object combines the actions during training (inside
+:class:`agents.rl.residual_env.ResidualVecEnv`) and in the evaluation, so the learned
+controller evaluated is the one trained.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+
+import numpy as np
+
+from .pmd import PMDController, PMDGains, PMDSpeedController, PMDSpeedGains, _Batched
+
+__all__ = ["Residual", "baseline_controller", "baseline_gains"]
+
+_GAINS = {"position": PMDGains, "tracking": PMDSpeedGains}
+_CONTROLLERS = {"position": PMDController, "tracking": PMDSpeedController}
+
+
+def baseline_gains(task: str, gains: Mapping | None = None):
+    """The PMD gains of ``task`` ('position' or 'tracking'): ``gains`` (a mapping of the
+    gain set's fields, checked; unknown names raise ValueError naming them) or, when empty,
+    the task's stored tuned gains."""
+    if task not in _GAINS:
+        raise ValueError(f"task = {task!r} has no PMD baseline; allowed: {list(_GAINS)}")
+    if not gains:
+        from .tuning import load_gains
+
+        return load_gains(task)
+    cls = _GAINS[task]
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(gains) - names)
+    if unknown:
+        raise ValueError(f"unknown gain(s) {unknown} for {cls.__name__}; allowed: "
+                         f"{sorted(names)}")
+    return cls(**dict(gains))
+
+
+def baseline_controller(task: str, gains: Mapping | None = None) -> _Batched:
+    """The PMD loop of ``task`` with :func:`baseline_gains` (unbound: bind it to an env)."""
+    return _CONTROLLERS[task](baseline_gains(task, gains))
+
+
+class Residual(_Batched):
+    """``baseline`` plus ``scale`` x ``correction``, for N envs at once.
+
+    ``correction``: obs (N, D) -> actions (N, 1) in [-1, 1] (a policy), or None when the
+    corrections are handed to :meth:`combine` directly (training). ``bind(env)``,
+    ``reset(...)`` and ``predict`` are the baseline's (its state is the only state)."""
+
+    def __init__(self, baseline: _Batched, scale: float,
+                 correction: Callable[[np.ndarray], np.ndarray] | None = None):
+        if not isinstance(baseline, _Batched):
+            raise TypeError(f"baseline must be a controller of agents.closedloop, got "
+                            f"{type(baseline).__name__}")
+        scale = float(scale)
+        if not (np.isfinite(scale) and 0.0 < scale <= 2.0):
+            raise ValueError(f"scale = {scale!r} is invalid: it must be in (0, 2]")
+        self.baseline = baseline
+        self.scale = scale
+        self.correction = correction
+
+    @property
+    def num_envs(self) -> int:
+        return self.baseline.num_envs
+
+    def bind(self, env):
+        self.baseline.bind(env)
+        return self
+
+    def reset(self, n: int | None = None, idx=None) -> None:
+        self.baseline.reset(n, idx)
+
+    def combine(self, obs, correction) -> np.ndarray:
+        """Env actions (N, 1) for observations (N, D) and corrections (N, 1) in [-1, 1]
+        (clipped first, as the env clips actions); steps the baseline's state once."""
+        base = self.baseline.act(obs)
+        c = np.clip(np.asarray(correction, float).reshape(base.shape), -1.0, 1.0)
+        return np.clip(base + self.scale * c, -1.0, 1.0)
+
+    def act(self, obs) -> np.ndarray:
+        if self.correction is None:
+            raise ValueError("this Residual has no correction policy: give corrections to "
+                             "combine(obs, correction)")
+        obs = np.atleast_2d(np.asarray(obs, float))
+        return self.combine(obs, self.correction(obs))
