@@ -1,17 +1,20 @@
-"""Compiled forms (numba) of the driver's sequential loops, bit for bit the numpy code's.
+"""Compiled forms (numba) of the driver's loops, bit for bit the numpy code's.
 
-The physics backends compile the motor step; what remains sequential outside it is the
-slew-rate limiter over a sampled drive (one sample after the other, vectorised only over
-the outputs), which the open-loop baselines and their optimisers run on thousands of
-candidate drives. Each function here returns None where numba is not installed, and the
-caller keeps its numpy loop (the reference).
+The physics backends compile the motor step; what remains outside it is the slew-rate
+limiter over a sampled drive (one sample after the other, vectorised only over the
+outputs) and the sampling of the drives themselves (trapezoids and tables, many
+elementwise passes in numpy), which the open-loop baselines and their optimisers run on
+thousands of candidate drives. Each function here returns None where numba is not
+installed, and the caller keeps its numpy code (the reference).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["rate_limit_rows"]
+__all__ = ["rate_limit_rows", "trapezoid_channels", "table_channels"]
 
 try:
     import numba as _nb
@@ -34,8 +37,55 @@ if _nb is not None:
                     d = m
                 prev[j] = prev[j] + d
                 out[k, j] = prev[j]
+
+    @_nb.njit(cache=True)
+    def _mod1(x):  # pragma: no cover - compiled
+        # np.mod(x, 1.0), bit for bit: numpy takes fmod (exact) and adds 1 to a negative
+        # remainder -g, one rounding of 1 - g; x - floor(x) is exact for x >= 0 and one
+        # rounding of the same 1 - g below 0 (+0 where x is whole, as numpy)
+        return x - math.floor(x)
+
+    @_nb.njit(cache=True)
+    def _clip01(x):  # pragma: no cover - compiled
+        # np.clip(x, 0.0, 1.0): max(x, 0) then min(., 1), in numpy's comparisons; NaN stays
+        if x != x:
+            return x
+        x = x if x > 0.0 else 0.0
+        return x if x < 1.0 else 1.0
+
+    @_nb.njit(cache=True)
+    def _trapezoid_channels(t, freq, lag, ramp, offset, amplitude, out):  # pragma: no cover
+        for i in range(t.shape[0]):
+            for j in range(freq.shape[0]):
+                ft = freq[j] * t[i]
+                r = ramp[j]
+                for c in range(4):
+                    ph = _mod1(ft - lag[j, c])
+                    # clip(q / r, 0, 1) is 1 where q >= r and 0 where q <= 0 (the division
+                    # rounds monotonically): divide only on the ramps
+                    rise = 1.0 if ph >= r else _clip01(ph / r)
+                    d = ph - 0.5
+                    fall = 0.0 if d <= 0.0 else (1.0 if d >= r else _clip01(d / r))
+                    out[i, j, c] = offset[j] + amplitude[j] * (rise - fall)
+
+    @_nb.njit(cache=True)
+    def _table_channels(t, freq, lag, samples, out):  # pragma: no cover - compiled
+        k = samples.shape[1]
+        kf = float(k)
+        for i in range(t.shape[0]):
+            for j in range(freq.shape[0]):
+                ft = freq[j] * t[i]
+                for c in range(4):
+                    x = _mod1(ft - lag[j, c]) * kf
+                    fl = math.floor(x)
+                    i0 = int(fl)  # in [0, k]: (int(fl) % k) without a division
+                    if i0 >= k or i0 < 0:
+                        i0 %= k
+                    i1 = i0 + 1 if i0 + 1 < k else 0
+                    frac = x - fl
+                    out[i, j, c] = samples[j, i0] * (1.0 - frac) + samples[j, i1] * frac
 else:  # pragma: no cover
-    _rate_limit_rows = None
+    _rate_limit_rows = _trapezoid_channels = _table_channels = None
 
 
 def rate_limit_rows(target: np.ndarray, prev: np.ndarray, max_step: np.ndarray):
@@ -47,3 +97,29 @@ def rate_limit_rows(target: np.ndarray, prev: np.ndarray, max_step: np.ndarray):
     out = np.empty_like(target)
     _rate_limit_rows(target, prev.copy(), max_step, out)
     return out
+
+
+def trapezoid_channels(t, freq, lag, ramp, offset, amplitude):
+    """Channel voltages (T, n, 4) [V] of n trapezoids (frequency [Hz], lags (n, 4)
+    [cycles], ramp fraction, offset [V], amplitude [V], each (n,)) at t (T,) [s], as
+    :class:`~piezo_env.physics.drives.Trapezoid` computes them; None without numba."""
+    if _trapezoid_channels is None:
+        return None
+    out = np.empty((t.shape[0], freq.shape[0], 4))
+    _trapezoid_channels(*_f64(t, freq, lag, ramp, offset, amplitude), out)
+    return out
+
+
+def table_channels(t, freq, lag, samples):
+    """Channel voltages (T, n, 4) [V] of n tables (frequency [Hz], lags (n, 4) [cycles],
+    samples (n, K) [V]) at t (T,) [s], as :class:`~piezo_env.physics.drives.WaveformTable`
+    computes them; None without numba."""
+    if _table_channels is None:
+        return None
+    out = np.empty((t.shape[0], freq.shape[0], 4))
+    _table_channels(*_f64(t, freq, lag, samples), out)
+    return out
+
+
+def _f64(*arrays):
+    return tuple(np.ascontiguousarray(a, dtype=np.float64) for a in arrays)

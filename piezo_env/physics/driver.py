@@ -28,7 +28,7 @@ from typing import Literal
 import numpy as np
 
 from . import compiled
-from .drives import PeriodicDrive
+from .drives import PeriodicDrive, batch_channels
 from .params import MotorParams
 from .scalars import const
 
@@ -139,10 +139,7 @@ def sample_drives(drives: list[PeriodicDrive], limits: DriverLimits, params: Mot
     """Channel voltages (n_steps + 1, M, 4) [V] at t = k dt of M periodic drives through
     the driver (:func:`limit_targets`, from 0 V)."""
     t = np.arange(n_steps + 1) * dt
-    target = np.empty((n_steps + 1, len(drives), 4))
-    for i, d in enumerate(drives):  # one vectorised evaluation per drive (set-up, not a step)
-        target[:, i] = d.channels(t)
-    return limit_targets(target, limits, params, dt)
+    return limit_targets(batch_channels(drives, t), limits, params, dt)
 
 
 @dataclass(frozen=True)

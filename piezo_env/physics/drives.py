@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import compiled
+
 CHANNELS = ("A_upper", "A_lower", "B_upper", "B_lower")
 ELECTRODES = tuple(f"leg{k}_{s}" for k in (1, 2, 3, 4) for s in ("upper", "lower"))
 CHANNEL_OF_ELECTRODE = np.array([0, 1, 2, 3, 0, 1, 2, 3])
@@ -117,6 +119,21 @@ class Trapezoid(PeriodicDrive):
         fall = np.clip((phase - 0.5) / r, 0.0, 1.0)
         return self.offset + self.amplitude * (rise - fall)
 
+    @staticmethod
+    def _channels(drives, t):
+        """:meth:`channels` of n trapezoids at t (T,) [s]: (T, n, 4) [V], the same
+        arithmetic (compiled where numba is installed)."""
+        f, lag = _timing(drives)
+        r, off, amp = (_field(drives, k) for k in ("ramp_fraction", "offset", "amplitude"))
+        out = compiled.trapezoid_channels(t, f, lag, r, off, amp)
+        if out is not None:
+            return out
+        phase = _phases(f, lag, t)
+        r = r[:, None]
+        rise = np.clip(phase / r, 0.0, 1.0)
+        fall = np.clip((phase - 0.5) / r, 0.0, 1.0)
+        return off[:, None] + amp[:, None] * (rise - fall)
+
 
 @dataclass(frozen=True)
 class Sinusoid(PeriodicDrive):
@@ -134,6 +151,14 @@ class Sinusoid(PeriodicDrive):
 
     def voltage(self, phase):
         return self.offset + self.amplitude * 0.5 * (1.0 - np.cos(2.0 * np.pi * phase))
+
+    @staticmethod
+    def _channels(drives, t):
+        """:meth:`channels` of n sinusoids at t (T,) [s]: (T, n, 4) [V], the same
+        arithmetic."""
+        phase = _phases(*_timing(drives), t)
+        off, amp = _field(drives, "offset")[:, None], _field(drives, "amplitude")[:, None]
+        return off + amp * 0.5 * (1.0 - np.cos(2.0 * np.pi * phase))
 
 
 @dataclass(frozen=True, eq=False)
@@ -174,6 +199,70 @@ class WaveformTable(PeriodicDrive):
         i0 = np.floor(x).astype(int) % k
         frac = x - np.floor(x)
         return self.samples[i0] * (1.0 - frac) + self.samples[(i0 + 1) % k] * frac
+
+    @staticmethod
+    def _channels(drives, t):
+        """:meth:`channels` of n tables of one length at t (T,) [s]: (T, n, 4) [V], the
+        same arithmetic (compiled where numba is installed)."""
+        f, lag = _timing(drives)
+        flat = np.concatenate([d.samples for d in drives])
+        k = drives[0].samples.size
+        out = compiled.table_channels(t, f, lag, flat.reshape(len(drives), k))
+        if out is not None:
+            return out
+        x = _phases(f, lag, t) * k
+        fl = np.floor(x)
+        i0 = fl.astype(int) % k
+        frac = x - fl
+        row = np.arange(len(drives))[:, None] * k  # each drive's table in ``flat``
+        return flat[i0 + row] * (1.0 - frac) + flat[(i0 + 1) % k + row] * frac
+
+
+def _field(drives, name: str) -> np.ndarray:
+    """One field of n drives, (n,)."""
+    return np.array([getattr(d, name) for d in drives], float)
+
+
+def _timing(drives) -> tuple[np.ndarray, np.ndarray]:
+    """Frequencies (n,) [Hz] and channel lags (n, 4) [cycles] of n drives, as
+    :meth:`PeriodicDrive.channel_phases` has them."""
+    s = _field(drives, "phase_shift_deg") / 360.0
+    lower = np.array([d.direction == "lower" for d in drives])
+    s = np.where(lower, -s, s)  # the stack shift, reversed when lowering
+    p = _field(drives, "pair_shift_deg") / 360.0
+    return _field(drives, "frequency"), np.stack([np.zeros_like(s), s, p, p + s], axis=1)
+
+
+def _phases(f: np.ndarray, lag: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Cycle phase (T, n, 4) of each channel of n drives at t (T,) [s]."""
+    return np.mod(f[:, None] * t[:, None, None] - lag, 1.0)
+
+
+_BATCHED = (Trapezoid, Sinusoid, WaveformTable)
+"""Drive kinds whose voltages :func:`batch_channels` evaluates for many drives at once."""
+
+
+def batch_channels(drives, t) -> np.ndarray:
+    """Channel voltages (T, M, 4) [V] of M drives at times t (T,) [s], each as its
+    :meth:`~PeriodicDrive.channels`: one vectorised evaluation per kind of drive
+    (trapezoids, sinusoids, tables of one length), per drive for other kinds."""
+    t = np.asarray(t, float)
+    out = np.empty((t.shape[0], len(drives), 4))
+    groups: dict = {}
+    for i, d in enumerate(drives):
+        kind = type(d)
+        key = ((kind, d.samples.size) if kind is WaveformTable else kind) \
+            if kind in _BATCHED else i
+        groups.setdefault(key, []).append(i)
+    for key, idx in groups.items():
+        if isinstance(key, int):  # another kind: its own channels
+            out[:, key] = drives[key].channels(t)
+            continue
+        group = [drives[i] for i in idx]
+        if len(group) == len(drives):  # one kind: no copy
+            return type(group[0])._channels(group, t)
+        out[:, idx] = type(group[0])._channels(group, t)
+    return out
 
 
 PAPER_TRAPEZOID = Trapezoid()
