@@ -17,12 +17,12 @@ import numpy as np
 from piezo_env.physics import (
     DEFAULT_DT,
     MotorParams,
-    channels_to_electrodes,
     electrodes_to_channels,
     motor_tables,
     rollout,
 )
 from piezo_env.physics.driver import DriverLimits
+from piezo_env.physics.drives import CHANNEL_OF_ELECTRODE
 from piezo_env.physics.friction import DEFAULT_FRICTION
 
 from .specs import drive_voltages
@@ -60,11 +60,14 @@ class BatchResult:
 
 def run_batch(params: MotorParams, voltages: np.ndarray, loads, direction: str,
               window_start, *, dt: float = DEFAULT_DT, friction: str = DEFAULT_FRICTION,
-              record: bool = False) -> BatchResult:
+              record: bool = False, drive=None) -> BatchResult:
     """Run M motors under precomputed channel voltages (T+1, M, 4) with the physics core's
     model and step (the same as :func:`simulate`). Measurement per motor over
-    [window_start_i, T dt]."""
-    n1, m, _ = voltages.shape
+    [window_start_i, T dt]. ``drive``: the column of ``voltages`` (T+1, D, 4) each motor
+    plays, (M,), where motors share drives (default: motor i plays column i)."""
+    n1, n_drives, _ = voltages.shape
+    drive = np.arange(n_drives) if drive is None else np.asarray(drive, np.intp)
+    m = drive.shape[0]
     n_steps = n1 - 1
     loads = np.broadcast_to(np.asarray(loads, float), (m,))
     t_end = n_steps * dt
@@ -74,7 +77,7 @@ def run_batch(params: MotorParams, voltages: np.ndarray, loads, direction: str,
     parts = []
     for lo in range(0, m, CHUNK):
         sl = slice(lo, min(m, lo + CHUNK))
-        parts.append(_run_chunk(params, voltages[:, sl], loads[sl], direction, w0[sl], dt,
+        parts.append(_run_chunk(params, voltages, drive[sl], loads[sl], direction, w0[sl], dt,
                                 friction, record))
     cat = {k: (np.concatenate([getattr(p, k) for p in parts], axis=-1 if k == "rod_x" else 0)
                if getattr(parts[0], k) is not None else None)
@@ -88,32 +91,68 @@ def run_batch(params: MotorParams, voltages: np.ndarray, loads, direction: str,
     return res
 
 
-def _run_chunk(params, volts, loads, direction, w0, dt, friction, record, backend=None):
+def _chunk_electrodes(voltages, drive):
+    """Channel voltages (T+1, U, 4) of the U drives the motors of ``drive`` (m,) play, and
+    their electrode voltages: (T+1, m, 8), or (T+1, 1, 8) shared by all where U = 1."""
+    used, inv = np.unique(drive, return_inverse=True)
+    if len(used) == voltages.shape[1]:
+        volts = voltages  # every drive: inv is then drive itself
+    else:
+        volts = voltages.take(used, axis=1)
+    v = volts
+    if len(used) > 1 and not np.array_equal(inv, np.arange(len(inv))):
+        v = volts.take(inv, axis=1)
+    # channels_to_electrodes, in C order (the wiring: channels 0-3 to electrodes 0-3, again
+    # to 4-7, a copy side by side)
+    elec = np.concatenate([v, v], axis=2) if _TWICE else np.take(v, CHANNEL_OF_ELECTRODE, 2)
+    return volts, inv, elec
+
+
+_TWICE = np.array_equal(CHANNEL_OF_ELECTRODE, np.tile(np.arange(4), 2))
+"""Electrode j is fed by channel j mod 4."""
+
+
+def _channel_peak(v: np.ndarray) -> np.ndarray:
+    """Largest of the four channels (..., 4) -> (...): v.max(axis=-1), with less overhead."""
+    return np.maximum(np.maximum(v[..., 0], v[..., 1]), np.maximum(v[..., 2], v[..., 3]))
+
+
+def _run_chunk(params, voltages, drive, loads, direction, w0, dt, friction, record,
+               backend=None):
     tables = motor_tables(params, float(dt), friction)
-    n1, m, _ = volts.shape
+    n1 = voltages.shape[0]
+    m = drive.shape[0]
+    volts, inv, elec = _chunk_electrodes(voltages, drive)
     cond = tables.conditions(m, loads, direction)
     state = tables.initial_state(m)
-    fields = ("rod_x", "electrical_power", "mechanical_power", "current")
-    res = rollout(tables, state, channels_to_electrodes(volts), cond, backend=backend,
-                  record_every=1, fields=fields + (("tip",) if record else ()))
-    r = res.records
-    t = np.arange(n1) * dt
     k0 = np.floor(w0 / dt + 1e-9).astype(int)  # window starts inside step k0 -> k0+1
     frac = w0 / dt - k0
+    # steps before the earliest window run unrecorded; records from step k1 -> k1 + 1 on
+    k1 = 0 if record else int(k0.min())
+    if k1 > 0:
+        state = rollout(tables, state, elec[:k1 + 1], cond, backend=backend).state
+    x1 = state.rod_x.copy()  # x(k1); x(0) = 0
+    fields = ("rod_x", "electrical_power", "mechanical_power", "current")
+    res = rollout(tables, state, elec[k1:], cond, backend=backend, record_every=1,
+                  fields=fields + (("tip",) if record else ()))
+    r = res.records
+    t = np.arange(n1) * dt
     sign = 1.0 if direction == "lift" else -1.0
-    # weight of each step (k-1 -> k, row k-1 of the records) inside the window, partial
+    # weight of each step (k-1 -> k, row k-1-k1 of the records) inside the window, partial
     # for the first
-    steps = np.arange(n1 - 1)[:, None]
-    wgt = np.where(steps > k0, 1.0, np.where(steps == k0, 1.0 - frac, 0.0))  # (T, M)
-    x = np.concatenate([np.zeros((1, m)), r["rod_x"]])  # (T+1, M), x(0) = 0
+    steps = np.arange(k1, n1 - 1)[:, None]
+    wgt = np.where(steps > k0, 1.0, np.where(steps == k0, 1.0 - frac, 0.0))  # (T - k1, M)
+    x = np.concatenate([x1[None], r["rod_x"]])  # (T + 1 - k1, M): x(k1) .. x(T)
     cols = np.arange(m)
-    x_start = x[k0, cols] + frac * (x[k0 + 1, cols] - x[k0, cols])
-    ich = np.abs(electrodes_to_channels(r["current"])).max(axis=2)  # (T, M)
+    j0 = k0 - k1
+    x_start = x[j0, cols] + frac * (x[j0 + 1, cols] - x[j0, cols])
+    ich = _channel_peak(np.abs(electrodes_to_channels(r["current"])))  # (T - k1, M)
     peak_i = np.where(wgt > 0, ich, 0.0).max(axis=0)
     span = t[-1] - w0
     steps_in = span / dt
-    dv = np.abs(np.diff(volts, axis=0)) / dt  # (T, M, 4)
-    peak_slew = (dv.max(axis=2) * (steps >= k0[None, :])).max(axis=0)
+    # peak |dV/dt| over the window: the largest step, then / dt (monotonic: the same bits)
+    dv = _channel_peak(np.abs(np.diff(volts[k1:], axis=0)))  # (T - k1, U)
+    peak_slew = (dv.take(inv, axis=1) * (steps >= k0[None, :])).max(axis=0) / dt
     res = BatchResult(
         speed=sign * (res.state.rod_x - x_start) / span,
         electrical_power=(wgt * r["electrical_power"]).sum(axis=0) / steps_in,
@@ -162,7 +201,9 @@ def evaluate_specs(params, specs, loads, s: SweepSettings, *, duration, measure_
     friction) for ``duration``, measured over the last whole cycles in its
     second part (from ``measure_from`` of it on)."""
     n_steps = int(round(duration / s.dt))
-    volts = drive_voltages(specs, s.direction, s.limits, params, n_steps, s.dt)
+    index: dict = {}  # each distinct spec's voltages once (a drive at several loads)
+    drive = np.array([index.setdefault(sp, len(index)) for sp in specs], np.intp)
+    volts = drive_voltages(list(index), s.direction, s.limits, params, n_steps, s.dt)
     w0 = periodic_window([sp.frequency for sp in specs], n_steps * s.dt, measure_from)
     return run_batch(params, volts, loads, s.direction, w0, dt=s.dt, friction=s.friction,
-                     record=record)
+                     record=record, drive=drive)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -107,13 +108,24 @@ def trapezoid_bounds(limits: DriverLimits, f_min: float):
 def fourier_table(coef, k: int, limits: DriverLimits) -> np.ndarray:
     """Table of k samples: clip(c0 + a1 cos + sum_{n>=2} (a_n cos + b_n sin), range)."""
     c0, a1 = coef[0], coef[1]
-    ph = 2 * np.pi * np.arange(k) / k
-    v = c0 + a1 * np.cos(ph)
+    cos, sin = _harmonics(int(k))
+    v = c0 + a1 * cos[1]
     rest = coef[2:]
     for n in range(2, HARMONICS + 1):
         a, b = rest[2 * (n - 2)], rest[2 * (n - 2) + 1]
-        v = v + a * np.cos(n * ph) + b * np.sin(n * ph)
+        v = v + a * cos[n] + b * sin[n]
     return np.clip(v, limits.voltage_min, limits.voltage_max)
+
+
+@lru_cache(maxsize=8)
+def _harmonics(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """cos(n phi), sin(n phi) at the k table phases phi = 2 pi j / k, rows n = 0 ..
+    HARMONICS (k,) each, read-only."""
+    ph = 2 * np.pi * np.arange(k) / k
+    n_ph = np.arange(HARMONICS + 1)[:, None] * ph
+    cos, sin = np.cos(n_ph), np.sin(n_ph)
+    cos.flags.writeable = sin.flags.writeable = False
+    return cos, sin
 
 
 def table_spec(x, limits: DriverLimits, k: int) -> DriveSpec:

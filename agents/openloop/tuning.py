@@ -62,9 +62,9 @@ def optimise_drives(params: MotorParams, s: SweepSettings, kind: str, problems: 
         specs, loads, owner = [], [], []
         for i, X in batch.items():
             for j, x in enumerate(X):
-                x = np.clip(x, lo, hi)
+                spec = to_spec(np.clip(x, lo, hi))  # one drive at each of the problem's loads
                 for load in problems[i]["loads"]:
-                    specs.append(to_spec(x))
+                    specs.append(spec)
                     loads.append(load)
                     owner.append((i, j))
         res = evaluate_specs(params, specs, np.array(loads), s, duration=b.opt_duration,
