@@ -46,7 +46,7 @@ from agents.openloop import baselines as bl
 from piezo_env.physics import DEFAULT_DT, PeriodicDrive, channels_to_electrodes, simulate
 from piezo_env.physics.friction import DEFAULT_FRICTION
 
-__all__ = ["TARGETS", "TARGET_LOADS", "RAIL_TOL", "SLEW_TOL", "FULL_SHARE", "voltage_features",
+__all__ = ["TARGETS", "TARGET_LOADS", "ENGINEERED", "best_engineered_ratio", "RAIL_TOL", "SLEW_TOL", "FULL_SHARE", "voltage_features",
     "contact_features", "describe_drives", "policy_names", "seed_table", "targets",
     "describe_results", "markdown", "handover_figure", "analyse", "main"]
 
@@ -56,10 +56,14 @@ TARGETS = {
     "lower_ratio_tuned": 1.0,
     "stall_ratio_tuned": 1.15,
     "ratio_optimised_range": 1.0,
+    "ratio_best_engineered": 0.99,
+    "stall_over_tuned": 1.0,
 }
 """The learned-drive targets (ratios of the policy's measured speed or stall load)."""
 TARGET_LOADS = (0.0, 2.0, 4.0, 6.0)
 """Lifting loads of the speed targets [N]."""
+ENGINEERED = ("tuned", "optimised", "optimised_range")
+"""The engineered drives: the learned drive's reference is the fastest of them per load."""
 RAIL_TOL = 0.05
 """Distance from a rail that counts as at the rail [V]."""
 SLEW_TOL = 0.98
@@ -222,9 +226,9 @@ def targets(result: dict) -> list[dict]:
         summ = result["summary"]["lift"]
         stall_t = summ["tuned"]["stall_load_n"]
         stalls = [summ[p]["stall_load_n"] for p in pols]
-        worst = min((s if s is not None else math.inf) for s in stalls)
+        worst_stall = min((s if s is not None else math.inf) for s in stalls)
         add("stall (lift) >= 1.15 x tuned, every seed", "min ratio >= 1.15",
-            worst / stall_t if stall_t else None, TARGETS["stall_ratio_tuned"])
+            worst_stall / stall_t if stall_t else None, TARGETS["stall_ratio_tuned"])
         add("lift >= optimised waveform (whole range), every seed and load",
             "min ratio >= 1", min(r["min_over_optimised_range"] for r in lift.values()),
             TARGETS["ratio_optimised_range"])
@@ -240,6 +244,34 @@ def targets(result: dict) -> list[dict]:
     if lower:
         add("lower >= tuned, every seed and load", "min ratio >= 1",
             min(r["min_over_tuned"] for r in lower), TARGETS["lower_ratio_tuned"])
+    for direction in ("lift", "lower"):
+        worst = best_engineered_ratio(result, direction)
+        if worst:
+            add(f"{direction} >= 0.99 x the best engineered drive (fastest of "
+                f"{', '.join(ENGINEERED)}), every seed and load ({len(worst)} seeds)",
+                "min ratio >= 0.99", min(worst.values()), TARGETS["ratio_best_engineered"])
+    if tl and pols:
+        add("stall (lift) >= tuned, every seed", "min ratio >= 1",
+            worst_stall / stall_t if stall_t else None, TARGETS["stall_over_tuned"])
+    return out
+
+
+def best_engineered_ratio(result: dict, direction: str) -> dict[str, float]:
+    """Per policy: its lowest speed ratio, over the loads, to the fastest engineered drive
+    (:data:`ENGINEERED`) at that load."""
+    rows = _rows(result, direction)
+    out = {}
+    for p in policy_names(result, direction):
+        ratios = []
+        for (d, load), r in rows.items():
+            if d != p:
+                continue
+            best = max((rows[(b, load)]["speed_mm_s"] for b in ENGINEERED
+                        if (b, load) in rows), default=None)
+            if best:
+                ratios.append(r["speed_mm_s"] / best)
+        if ratios:
+            out[p] = min(ratios)
     return out
 
 

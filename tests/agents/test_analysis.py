@@ -108,7 +108,7 @@ def _result(policy_over_tuned: float, n_seeds: int = 3) -> dict:
 
 def test_targets_met_and_missed():
     met = {t["target"]: t["met"] for t in an.targets(_result(1.25))}
-    assert all(met.values()) and len(met) == 5
+    assert all(met.values()) and len(met) == 7
     t = {t["target"]: t for t in an.targets(_result(0.9))}
     assert not any(x["met"] for x in t.values() if "paper" not in x["target"])
     assert t["lift >= 2 x paper, every seed, L0 = 0, 2, 4, 6 N"]["met"]  # 0.9/0.4 = 2.25
@@ -149,3 +149,16 @@ def test_analysis_of_a_two_run_evaluation(trained_run, tmp_path):
     assert (out / "analysis.md").read_text().count("| target") == 1
     assert (out / "handover.png").stat().st_size > 10_000
     assert an.main([str(tmp_path / "nothing")]) == 2
+
+
+def test_best_engineered_ratio_takes_the_fastest_drive_per_load():
+    """The reference is max(tuned, optimised, optimised_range) = 1.01 x tuned here (the
+    paper trapezoid and the sinusoid are not engineered references): a policy at 1.0 x
+    tuned is at 1/1.01 of it, and the target (0.99) is met from 0.9999 x tuned on."""
+    r = _result(1.0, n_seeds=1)
+    assert an.best_engineered_ratio(r, "lift") == {"ppo:s0": pytest.approx(1 / 1.01)}
+    t = {t["target"]: t for t in an.targets(r)}
+    key = next(k for k in t if k.startswith("lift >= 0.99 x the best engineered"))
+    assert t[key]["met"]
+    assert not {x["target"]: x for x in an.targets(_result(0.99, 1))}[key]["met"]
+    assert an.best_engineered_ratio(r, "lower") == {}
