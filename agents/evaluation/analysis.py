@@ -46,7 +46,8 @@ from agents.openloop import baselines as bl
 from piezo_env.physics import DEFAULT_DT, PeriodicDrive, channels_to_electrodes, simulate
 from piezo_env.physics.friction import DEFAULT_FRICTION
 
-__all__ = ["TARGETS", "TARGET_LOADS", "ENGINEERED", "best_engineered_ratio", "RAIL_TOL", "SLEW_TOL", "FULL_SHARE", "voltage_features",
+__all__ = ["TARGETS", "TARGET_LOADS", "ENGINEERED", "best_engineered_ratio", "RAIL_TOL",
+           "SLEW_TOL", "FULL_SHARE", "voltage_features",
     "contact_features", "describe_drives", "policy_names", "seed_table", "targets",
     "describe_results", "markdown", "handover_figure", "analyse", "main"]
 
