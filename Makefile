@@ -40,19 +40,29 @@ demo: $(STAMP)
 	$(BIN)/piezo-train --config configs/ppo_quick.yaml --out runs/demo
 	$(BIN)/piezo-eval runs/demo --out runs/demo
 
-# The learned-drive experiment: three training seeds of configs/ppo_lift.yaml and one of
-# configs/ppo_lower.yaml, their evaluation against every baseline in both directions, and
-# the analysis of the learned-drive targets and of what the drives do; the results (CSV, JSON,
-# Markdown, figures) go to results/. About 16 min on 2 cores (15 with cached baselines).
+# The learned-drive experiment: three training seeds each of configs/ppo_lift.yaml and
+# configs/ppo_lower.yaml (the lifting seeds on one core, the lowering seeds on the other),
+# their evaluation against every baseline in both directions, and the analysis of the
+# learned-drive targets and of what the drives do; the results (CSV, JSON, Markdown,
+# figures) go to results/. About 35 min on 2 cores. The lowering seeds' output goes to
+# runs/reproduce/lower.log.
 REPRO_SEEDS ?= 0 1 2
 reproduce: $(STAMP)
-	for s in $(REPRO_SEEDS); do \
+	( for s in $(REPRO_SEEDS); do \
 	  $(BIN)/piezo-train --config configs/ppo_lift.yaml --set seed=$$s \
 	    --out runs/reproduce/lift_seed$$s || exit 1; \
-	done
-	$(BIN)/piezo-train --config configs/ppo_lower.yaml --set seed=0 --out runs/reproduce/lower_seed0
+	done ) & lift=$$!; \
+	mkdir -p runs/reproduce; \
+	( for s in $(REPRO_SEEDS); do \
+	  $(BIN)/piezo-train --config configs/ppo_lower.yaml --set seed=$$s \
+	    --out runs/reproduce/lower_seed$$s || exit 1; \
+	done ) > runs/reproduce/lower.log 2>&1 & lower=$$!; \
+	wait $$lift; a=$$?; wait $$lower; b=$$?; \
+	if [ $$b != 0 ]; then tail -n 20 runs/reproduce/lower.log; fi; \
+	[ $$a = 0 ] && [ $$b = 0 ]
 	$(BIN)/piezo-eval $(foreach s,$(REPRO_SEEDS),runs/reproduce/lift_seed$(s)) \
-	  runs/reproduce/lower_seed0 --loads 0:7:8 --direction both --seeds 2 --out results
+	  $(foreach s,$(REPRO_SEEDS),runs/reproduce/lower_seed$(s)) --loads 0:7:8 \
+	  --direction both --seeds 2 --out results
 	$(BIN)/python -m agents.evaluation.analysis results
 
 # The learned closed-loop controllers: three training seeds of configs/ppo_position.yaml and

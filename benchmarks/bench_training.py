@@ -1,9 +1,10 @@
 """Training speed: PPO frames per second on PiezoLegs-v0 beside PPO on CartPole-v1, and the
-wall-clock time until the policy first beats the tuned trapezoid at 4 N lifting.
+wall-clock time until the policy first reaches ``--ratio`` (default 0.99) x the tuned
+trapezoid's speed at 4 N lifting.
 
 Run: python benchmarks/bench_training.py [--config configs/ppo_quick.yaml]
      [--max-steps 3000000] [--eval-every 250000] [--fps-steps 100000]
-     [--backends numba] [--json PATH]
+     [--backends numba] [--ratio 0.99] [--json PATH]
 
 * PPO fps: ``--fps-steps`` PPO steps on the piezo config's env (the batched SB3 VecEnv)
   and on CartPole-v1 (SB3 ``make_vec_env(n_envs=8)``, the SB3 PPO defaults with
@@ -13,10 +14,10 @@ Run: python benchmarks/bench_training.py [--config configs/ppo_quick.yaml]
 * Time to beat: trains the config (one ``learn`` over ``--max-steps``, its schedules as in
   piezo-train) and every ``--eval-every`` steps plays one deterministic episode at
   L0 = 4 N (lifting, nominal motor); its speed over the second half of the episode is
-  compared with the tuned trapezoid's at 4 N (the cached baseline sweep of
-  ``agents.openloop.baselines`` under the same env limits). Reports the first training wall time
-  (the probes' episodes excluded) and step count at which the policy is faster, or that
-  it never was (``--max-steps 0``: skipped).
+  compared with ``--ratio`` x the tuned trapezoid's at 4 N (the cached baseline sweep of
+  ``agents.openloop.baselines`` under the same env limits). Reports the first training wall
+  time (the probes' episodes excluded) and step count at which the policy reaches it, or
+  that it never did (``--max-steps 0``: skipped).
 No assertions; prints a table.
 """
 
@@ -95,8 +96,12 @@ def main(argv=None):
     ap.add_argument("--backends", default="numba",
                     help="physics backends whose PPO fps to measure, comma-separated "
                          "(e.g. numpy,numba); the time to beat uses the first")
+    ap.add_argument("--ratio", type=float, default=0.99,
+                    help="the policy's speed to reach, as a fraction of the tuned trapezoid's")
     ap.add_argument("--json")
     args = ap.parse_args(argv)
+    if not 0.0 < args.ratio <= 2.0:
+        ap.error(f"--ratio = {args.ratio!r} is invalid: it must be in (0, 2]")
 
     import torch
     from stable_baselines3 import PPO
@@ -147,7 +152,7 @@ def main(argv=None):
                             "speed_mm_s": v})
             print(f"  {self.num_timesteps:>9d} steps {wall:7.1f} s: {v:6.2f} mm/s at "
                   f"{LOAD} N (tuned {tuned:.2f})", flush=True)
-            if v > tuned:
+            if v >= args.ratio * tuned:
                 state["beaten"] = history[-1]
                 return False
             return True
@@ -165,16 +170,18 @@ def main(argv=None):
     if args.max_steps <= 0:
         pass
     elif beaten:
-        print(f"beat the tuned trapezoid at {LOAD} N after {beaten['wall_s']:.1f} s "
-              f"({beaten['steps']:,} steps)")
+        print(f"reached {args.ratio:g} x the tuned trapezoid at {LOAD} N after "
+              f"{beaten['wall_s']:.1f} s ({beaten['steps']:,} steps)")
     else:
         best = max((h["speed_mm_s"] for h in history), default=float("nan"))
-        print(f"did not beat the tuned trapezoid ({tuned:.2f} mm/s) at {LOAD} N within "
+        print(f"did not reach {args.ratio:g} x the tuned trapezoid ({tuned:.2f} mm/s) at "
+              f"{LOAD} N within "
               f"{args.max_steps:,} steps; best {best:.2f} mm/s ({best / tuned:.0%})")
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
         with open(args.json, "w") as f:
-            json.dump({"config": args.config, "tuned_mm_s": tuned, "ppo_fps_piezo": fps_piezo,
+            json.dump({"config": args.config, "tuned_mm_s": tuned, "ratio": args.ratio,
+                       "ppo_fps_piezo": fps_piezo,
                        "ppo_fps_by_backend": fps_by_backend,
                        "ppo_fps_cartpole": fps_cart, "ppo_fps_cartpole_same": fps_cart_same,
                        "beaten": beaten, "history": history},

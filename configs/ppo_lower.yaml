@@ -1,28 +1,35 @@
-# Full lowering run (`make reproduce` trains it): PiezoLegs-v0 (channels), L0 drawn
-# in 0-6 N and observed, 6 M steps (~3 min on 2 cores at ~30 k steps/s).
-# The drive clock runs at 2500 Hz (16 control steps per cycle: the driver's cycle-frequency
+# Full lowering run (`make reproduce` trains 3 seeds): PiezoLegs-v0 (channels), L0 drawn
+# in 0-7 N as 7 N x u**4 (load_skew 4: half the draws below 0.44 N) and observed, a
+# 12.5 us control period, 12 M steps (~9 min on one core at ~24 k steps/s).
+# The drive clock runs at 2500 Hz (32 control steps per cycle at the driver's cycle-frequency
 # cap, where the tuned trapezoid sits) and the observation is 'full' (leg tips and contact
-# forces): each sped learning up in short trials (lifting at 4 N, against the tuned
-# trapezoid's 8.58 mm/s: 7.54 with the 925 Hz clock and sensor observation after 8 M
-# steps; after 4 M steps 7.69 with the 2500 Hz clock, 7.97 adding log_std_init -1.0
-# (-1.5: 7.83), 8.46 adding 'full'). The policy's exported cycles replay open
-# loop (results/), so the learned drive needs no tip sensing once extracted.
-# Tried and not kept: control_period 12.5 us with gamma 0.99 and 12 M (lift) / 8 M (lower)
-# steps, 3 lift seeds: better at 2-7 N (1.00-1.01 x tuned), worse and seed-dependent at
-# 0 N (0.89-0.95 x) and one seed's stall load below the tuned trapezoid's; lowering
-# 0.96-0.99 x tuned (this config: 0.96-0.99 x).
+# forces). The policy's exported cycles replay open loop (results/), so the learned drive
+# needs no tip sensing once extracted.
+# How these settings were found (ratio to the best engineered drive, seed 0, best model):
+# * 25 us control period, L0 uniform in 0-6 N, 8 M steps (the earlier config): 0.94-0.95 at
+#   0 N, >= 1.00 at 4-7 N. Trained at 0 N only, 25 us reached 0.968-0.979 at 0 N and
+#   12.5 us 0.998 (configs/sweeps/lift_low_load.yaml): the 25 us grid of switching
+#   instants, not the load weighting, held the low end back.
+# * 12.5 us, uniform 0-6 N, 12 M steps: 0.92-0.93 at 0 N, 0.98-1.01 at 1-7 N; 0-2 N only:
+#   0.98 at 0 N. A [256, 256] net: 0.945 at 0 N, 0.968 at 7 N, half the training speed.
+# * 12.5 us, 0-7 N, load_skew 2 / 4 / 8 (configs/sweeps/load_skew.yaml; 2 outside it):
+#   lifting at 0 N 0.961 / 0.989 / 0.989, lowest of 1-7 N 0.994 / 0.993 / 0.977;
+#   lowering at 0 N 0.977 / 0.978 / 0.990, lowest of 1-7 N 1.001 / 0.989 / 0.969. 4 is
+#   kept: more light loads buy the last percent at 0 N only by losing it at 5-7 N.
 env_id: PiezoLegs-v0
 # friction: slip, the paper's slip-velocity law, under which results/ were produced (the
 # default law is now 'stiction', which also holds the load at rest).
 env:
   friction: slip
   direction: lower
-  load_range: [0.0, 6.0]
+  load_range: [0.0, 7.0]
+  load_skew: 4.0
+  control_period: 1.25e-5
   observe_load: true
   observe: full
   clock_frequency: 2500.0
 n_envs: 128
-total_timesteps: 6000000
+total_timesteps: 12000000
 seed: 0
 torch_threads: 1
 checkpoint_freq: 2000000

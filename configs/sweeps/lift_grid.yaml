@@ -1,4 +1,4 @@
-# Seeds x learning rates of the full lifting run (configs/ppo_lift.yaml, 8 M steps each):
+# Seeds x learning rates of the full lifting run (configs/ppo_lift.yaml, 12 M steps each):
 # 3 seeds x 2 learning rates = 6 ordinary piezo-train runs under runs/sweeps/lift_grid/,
 # one CPU each (the config trains with one torch thread on the batched env), each then
 # evaluated at four loads against the open-loop baselines (piezo-eval's machinery).
