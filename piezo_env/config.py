@@ -152,6 +152,10 @@ class PiezoLegsConfig:
     """'sensor' (what a controller measures) or 'full' (adds leg tips and contact forces)."""
     observe_load: bool = False
     """Append L0 [N] to the observation."""
+    load_feature: Literal["linear", "sqrt"] = "linear"
+    """How ``observe_load`` shows L0: 'linear' (L0 [N], entry ``load_n``) or 'sqrt'
+    (sqrt(L0) [sqrt(N)], entry ``load_sqrt_n``: the light loads spread over more of the
+    input)."""
     position_noise: float = 0.0
     """Standard deviation of the position sensor's noise [m], [0, 1e-3]."""
     energy_weight: float = 0.0
@@ -236,6 +240,7 @@ class PiezoLegsConfig:
         _number("encoder_latency", self.encoder_latency, 0, 100, integer=True)
         _choice("observe", self.observe, OBSERVE)
         _flag("observe_load", self.observe_load)
+        _choice("load_feature", self.load_feature, ("linear", "sqrt"))
         _number("position_noise", self.position_noise, 0.0, 1e-3, "m")
         _number("energy_weight", self.energy_weight, 0.0, 1e6, "1/mJ")
         _number("clip_weight", self.clip_weight, 0.0, 1e6, "1/V")

@@ -91,3 +91,16 @@ def test_load_skew_shapes_the_load_draw():
     assert [uniform.reset_load(a) for _ in range(5)] == list(b.uniform(1.0, 5.0, 5))
     with pytest.raises(ValueError, match=r"load_skew = 0.0 is invalid.*\[0.1, 10\]"):
         PiezoLegsConfig(load_skew=0.0)
+
+
+@pytest.mark.parametrize("env_id", ["PiezoLegs-v0", "PiezoLegsPosition-v0", "PiezoLegsSpeed-v0"])
+def test_sqrt_load_feature(env_id):
+    """load_feature='sqrt' observes sqrt(L0) (closed form) in the last entry of every task;
+    its bound is sqrt(50 N); an unknown feature names the field."""
+    env = gym.make(env_id, observe_load=True, load_feature="sqrt")
+    obs, info = env.reset(seed=2, options={"load": 2.25})
+    names = env.unwrapped.core.task.observation_names
+    assert names[-1] == "load_sqrt_n" and obs[-1] == pytest.approx(1.5, rel=1e-6)
+    assert env.observation_space.high[-1] == pytest.approx(50.0 ** 0.5, rel=1e-6)
+    with pytest.raises(ValueError, match="load_feature = 'log' is invalid"):
+        gym.make(env_id, observe_load=True, load_feature="log")

@@ -70,8 +70,16 @@ def prev_action_field(action_dim: int) -> ObsField:
     return ObsField("prev_action", "-", -1.0, 1.0, _read_prev_action, action_dim)
 
 
-def load_field() -> ObsField:
-    """The hanging weight L0 [N] (``observe_load``)."""
+def _read_sqrt_load(core) -> np.ndarray:
+    return np.sqrt(core.cond.load)
+
+
+def load_field(feature: str = "linear") -> ObsField:
+    """The hanging weight (``observe_load``): L0 [N] (``feature`` 'linear') or its square
+    root [sqrt(N)] ('sqrt', which spreads the light loads over more of the input)."""
+    if feature == "sqrt":
+        return ObsField("load_sqrt_n", "sqrt(N)", 0.0, float(np.sqrt(LOAD_MAX)),
+                        _read_sqrt_load)
     return ObsField("load_n", "N", 0.0, LOAD_MAX, _read_load)
 
 

@@ -110,7 +110,7 @@ class SpeedTask(Task):
                          tuple(f"friction_force_n_leg{j}" for j in legs)),
             ]
         if c.observe_load:
-            spec.append(load_field())
+            spec.append(load_field(self.config.load_feature))
         return tuple(spec)
 
     def reward(self, core, rec) -> tuple[np.ndarray, dict]:

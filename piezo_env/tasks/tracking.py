@@ -263,7 +263,7 @@ class TrackingTask(Task):
             prev_action_field(c.action_dim),
         ]
         if c.observe_load:
-            spec.append(load_field())
+            spec.append(load_field(self.config.load_feature))
         return tuple(spec)
 
     def state(self, core) -> TrackingState:
