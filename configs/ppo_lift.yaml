@@ -16,9 +16,10 @@
 #   lifting at 0 N 0.961 / 0.989 / 0.989, lowest of 1-7 N 0.994 / 0.993 / 0.977;
 #   lowering at 0 N 0.977 / 0.978 / 0.990, lowest of 1-7 N 1.001 / 0.989 / 0.969. 4 is
 #   kept: more light loads buy the last percent at 0 N only by losing it at 5-7 N.
-# * Observing sqrt(L0) instead of L0 (load_feature: sqrt), seed 0: lifting 0.989 at 0 N,
-#   0.994-1.006 at 1-7 N and a stall load of 15.49 N (linear: 14.95, tuned trapezoid
-#   15.15); lowering 0.977 at 0 N but 0.972 at 7 N, so only the lifting config uses it.
+# * Observing sqrt(L0) instead of L0 (load_feature: sqrt), 3 lifting seeds: worst ratios
+#   0.989 / 0.981 / 0.989 and stall loads 15.49 / 14.27 / 15.49 N (these settings: 0.989 /
+#   0.993 / 0.989 and 14.95 / 15.06 / 14.21 N; tuned trapezoid 15.15 N). Better stall
+#   loads for two seeds, a worse worst seed: not kept.
 env_id: PiezoLegs-v0
 # friction: slip, the paper's slip-velocity law, under which results/ were produced (the
 # default law is now 'stiction', which also holds the load at rest).
@@ -29,7 +30,6 @@ env:
   load_skew: 4.0
   control_period: 1.25e-5
   observe_load: true
-  load_feature: sqrt
   observe: full
   clock_frequency: 2500.0
 n_envs: 128

@@ -16,8 +16,8 @@
 #   lifting at 0 N 0.961 / 0.989 / 0.989, lowest of 1-7 N 0.994 / 0.993 / 0.977;
 #   lowering at 0 N 0.977 / 0.978 / 0.990, lowest of 1-7 N 1.001 / 0.989 / 0.969. 4 is
 #   kept: more light loads buy the last percent at 0 N only by losing it at 5-7 N.
-# * Observing sqrt(L0) instead of L0 (load_feature: sqrt, which configs/ppo_lift.yaml
-#   uses), seed 0: lowering 0.977 at 0 N and 0.972 at 7 N (linear: 0.978 / 0.989).
+# * Observing sqrt(L0) instead of L0 (load_feature: sqrt), seed 0: lowering 0.977 at 0 N
+#   and 0.972 at 7 N (these settings: 0.978 / 0.989): not kept.
 env_id: PiezoLegs-v0
 # friction: slip, the paper's slip-velocity law, under which results/ were produced (the
 # default law is now 'stiction', which also holds the load at rest).
