@@ -52,9 +52,6 @@ class ResidualVecEnv(VecEnvWrapper):
         self._obs = obs
         return obs
 
-    def set_options(self, options=None) -> None:
-        self.venv.set_options(options)
-
     def step_async(self, actions) -> None:
         if self._obs is None:
             raise RuntimeError("reset() the env before step()")

@@ -52,41 +52,26 @@ def voltage_chunks(volt: Callable[[float], np.ndarray], m: int, n_steps: int, dt
     every motor, or (T, M, 8). A (T, 8) drive yields (c + 1, 1, 8) chunks, which the
     backends share among the motors, of up to ``chunk * M`` steps (the same memory as a
     per-motor chunk)."""
+    width = m  # motors per row: 1 for a vectorized drive shared by every motor
     if vectorized:
         v0 = np.asarray(volt(np.zeros(1)), float)
-        if v0.ndim == 2:  # one drive for all motors
-            yield from _shared_chunks(volt, v0, n_steps, dt, chunk * m)
-            return
-        prev = check_voltages(v0[0], m)
+        if v0.ndim == 2:
+            width, chunk = 1, chunk * m
+        prev = check_voltages(v0[0], width)
     else:
         prev = check_voltages(volt(0.0), m)
     for k0 in range(1, n_steps + 1, chunk):
         ks = np.arange(k0, min(n_steps, k0 + chunk - 1) + 1)
-        out = np.empty((len(ks) + 1, m, 8))
+        out = np.empty((len(ks) + 1, width, 8))
         out[0] = prev
         if vectorized:
             v = np.asarray(volt(ks * dt), float)
             if not np.all(np.isfinite(v)):
                 raise ValueError("electrode voltages must be finite (got NaN or inf)")
-            out[1:] = v
+            out[1:] = v[:, None] if width == 1 else v
         else:
             for j, k in enumerate(ks.tolist(), start=1):  # the user's function, per step
                 out[j] = check_voltages(volt(k * dt), m)
-        prev = out[-1]
-        yield out
-
-
-def _shared_chunks(volt, v0: np.ndarray, n_steps: int, dt: float, chunk: int
-                   ) -> Iterator[np.ndarray]:
-    prev = check_voltages(v0[0], 1)
-    for k0 in range(1, n_steps + 1, chunk):
-        ks = np.arange(k0, min(n_steps, k0 + chunk - 1) + 1)
-        v = np.asarray(volt(ks * dt), float)
-        if v.shape != (len(ks), 8) or not np.all(np.isfinite(v)):
-            raise ValueError("a drive's electrode voltages must be finite, shape (T, 8)")
-        out = np.empty((len(ks) + 1, 1, 8))
-        out[0] = prev
-        out[1:, 0] = v
         prev = out[-1]
         yield out
 
