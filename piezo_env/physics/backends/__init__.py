@@ -51,7 +51,8 @@ class RunResult(NamedTuple):
     energy: np.ndarray
     """Electrical energy drawn over the run [J], (M,)."""
     records: dict
-    """Recorded outputs, name -> (T, M, ...), every ``record_every`` steps (empty if 0)."""
+    """Recorded outputs, name -> (T, M, ...), every ``record_every`` steps (empty if 0).
+    A backend may hand out strided views (numba: motor-major storage)."""
 
 
 def get_backend(name: str | None = None) -> ModuleType:

@@ -329,6 +329,10 @@ def _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale
     n_steps = volts.shape[0] - 1
     m = rod_x.shape[0]
     n_rec = rec_off.shape[0]
+    # records are motor-major, (M, records, ...) per field: each motor writes its own
+    # consecutive rows (time-major writes would land a page apart, one TLB miss each);
+    # run() hands them out as (records, M, ...) views
+    n_records = n_steps // rec_every if rec_every > 0 else 0
     g_rate = rate[i]
     dt = tf[at_steps + g_rate]
     kc = tf[at_steps + n_g + g_rate]
@@ -668,7 +672,7 @@ def _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale
                 if off >= 0:
                     at = rec_off[fi, 1]
                     n = rec_off[fi, 2]
-                    base = off + (t_rec * m + i) * n
+                    base = off + (i * n_records + t_rec) * n
                     for j in range(n):
                         rec[base + j] = out[at + j]
             t_rec += 1
@@ -953,7 +957,7 @@ def run(
             off = rec_off[_FIELD_INDEX[name], 0]
             n = _FIELD_SIZE[name]
             records[name] = rec[off:off + n_rec * m * n].reshape(
-                (n_rec, m) + _FIELD_SHAPE[name])
+                (m, n_rec) + _FIELD_SHAPE[name]).swapaxes(0, 1)
     else:
         records = {}
     return _new(RunResult, (new_state, last, sc[3], records))
