@@ -11,6 +11,9 @@ per backend, side by side):
   (``pip install gym-electric-motor``; skipped with a message if it is not importable);
   CartPole-v1 through ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` at
   N = 256 and N = 1024;
+* the physics alone of ``make_vec``'s step at N = 1024: the backend's ``run`` over one
+  control period on the env's own tables and state, nothing around it (the ceiling of any
+  env layer over the kernel; its ratio to CartPole-v1 is printed too);
 * memory of the vector env at N = 4096 (created, reset and stepped) above the interpreter:
   the peak of the Python/numpy allocations (tracemalloc) and the growth of the RSS.
 
@@ -143,6 +146,39 @@ def bench_vector(env_id: str, num_envs: int, seconds: float, repeats: int,
             for b, (r, n) in res.items()}
 
 
+def bench_kernel(num_envs: int, seconds: float, repeats: int, backends) -> dict:
+    """{backend: {"env_steps_per_s", "steps"}}: the physics alone of ``make_vec``'s step,
+    the backend's ``run`` over one control period (the env's own tables, state, conditions
+    and electrode array shape) with no driver, task or wrapper around it. It bounds what
+    any env layer over this kernel can reach."""
+    from piezo_env.physics import Trapezoid
+    from piezo_env.physics.rollout import rollout
+
+    steppers = {}
+    for b in backends:
+        venv = gym.make_vec("PiezoLegs-v0", num_envs=num_envs, backend=b)
+        venv.reset(seed=0)
+        core = venv.unwrapped._core
+        c = core.config
+        t = np.arange(64 * c.substeps + 1) * c.dt  # 64 control periods of the trapezoid
+        v = Trapezoid().electrodes(t)
+        elec = [np.ascontiguousarray(np.broadcast_to(
+            v[j * c.substeps:(j + 1) * c.substeps + 1, None], (c.substeps + 1, num_envs, 8)))
+            for j in range(64)]
+        state, k = [core.state], [0]
+
+        def step(core=core, elec=elec, state=state, k=k, b=b):
+            state[0] = rollout(core.model, state[0], elec[k[0] & 63], core.cond,
+                               backend=b).state
+            k[0] += 1
+
+        steppers[b] = step
+        venv.close()
+    res = _interleaved(steppers, seconds, repeats)
+    return {b: {"num_envs": num_envs, "env_steps_per_s": r * num_envs, "steps": n}
+            for b, (r, n) in res.items()}
+
+
 def bench_gem(seconds: float, repeats: int) -> dict | None:
     try:
         with warnings.catch_warnings():
@@ -230,6 +266,11 @@ def main(argv=None):
             rows.append((f"PiezoLegsVectorEnv N={n} [{b}]", r[b]["env_steps_per_s"],
                          "env-steps/s", f"x{r[b]['env_steps_per_s'] / single[b]['steps_per_s']:.1f}"
                          f" single  " + ratio_note(r, b, "env_steps_per_s")))
+    kern = bench_kernel(1024, s, reps, backends)
+    for b in backends:
+        share = vec[1024][b]["env_steps_per_s"] / kern[b]["env_steps_per_s"]
+        rows.append((f"physics alone of make_vec N=1024 [{b}]", kern[b]["env_steps_per_s"],
+                     "env-steps/s", f"make_vec reaches {share:.2f} of it"))
     pend = bench_single("Pendulum-v1", s, reps)[None]
     rows.append(("Gymnasium Pendulum-v1 single", pend["steps_per_s"], "steps/s", ""))
     gem = bench_gem(s, reps)
@@ -266,6 +307,8 @@ def main(argv=None):
             "vector256_vs_cartpole256": vec[256][b]["env_steps_per_s"]
             / cart[256]["env_steps_per_s"],
             "vector1024_vs_cartpole1024": v1024 / cart[1024]["env_steps_per_s"],
+            "physics_alone1024_vs_cartpole1024": kern[b]["env_steps_per_s"]
+            / cart[1024]["env_steps_per_s"],
         }
         if b != ref:
             ratios[b][f"single_vs_{ref}"] = sb / single[ref]["steps_per_s"]
@@ -307,6 +350,7 @@ def main(argv=None):
             "vector": {str(k): v for k, v in vec.items()},
             "pendulum": pend, "gym_electric_motor": gem,
             "cartpole_vector": {str(k): v for k, v in cart.items()},
+            "physics_alone_vector1024": kern,
             "memory": mem, "ratios": ratios, "targets": targets,
         }
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
