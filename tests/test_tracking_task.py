@@ -51,6 +51,7 @@ def test_registered_with_the_microstep_drive_and_encoder():
     ({"metric_window": 0.0}, "metric_window"),
     ({"settle_window": -1.0}, "settle_window"),
     ({"error_weight": float("inf")}, "error_weight"),
+    ({"observe_window": 1}, "observe_window"),
 ])
 def test_bad_options_raise_naming_the_field(options, field):
     with pytest.raises(ValueError, match=field):
@@ -157,6 +158,31 @@ def test_speed_estimate_is_a_window_difference_of_the_encoder():
         np.testing.assert_allclose(obs[:3], np.array([info["speed_error_mps"],
                                                       info["reference_mps"], want]) * 1e3,
                                    rtol=1e-6, atol=1e-9)
+
+
+def test_observed_window_is_the_estimate_s_period_speeds():
+    """observe_window: the entries after prev_action are (x_j - x_{j-1}) / T for the last
+    w - 1 periods, oldest first (x = the reset reading before step 0), w = 4; so the
+    estimate is their sum plus the period leaving next, over w. To 1e-6 relative (float32
+    observations)."""
+    env = make(episode_duration=SHORT, load=0.0,
+               task_options={"estimate_window": 4, "observe_window": True})
+    names = env.observation_names
+    assert names[:4] == ("speed_error_mm_s", "reference_mm_s", "speed_estimate_mm_s",
+                         "prev_action")
+    assert names[4:] == tuple(f"window_speed_mm_s_{j}" for j in range(3))
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(obs[4:], 0.0)  # at rest since before the reset
+    core = env.core
+    xs = [core.x_meas[0]]
+    rng = np.random.default_rng(5)
+    for n in range(1, 20):
+        obs, *_ = env.step(rng.uniform(0.3, 1.0, 1).astype(np.float32))
+        xs.append(core.x_meas[0])
+        x = [xs[max(j, 0)] for j in range(n - 3, n + 1)]  # x_{n-3} .. x_n
+        want = np.diff(x) / 1e-4 * 1e3
+        np.testing.assert_allclose(obs[4:], want, rtol=1e-6, atol=1e-6)
+    assert env.observation_space.shape == (7,)
 
 
 def test_reward_parts():

@@ -66,6 +66,11 @@ class TrackingOptions:
     velocity ripple is measured [s], [0, 100]."""
     error_weight: float = 1.0
     """Weight of the relative speed error term [-/step], [0, 1e6]."""
+    observe_window: bool = False
+    """Observe the estimate's window as well: the rod's mean speed over each of the last
+    ``estimate_window - 1`` control periods from the encoder (oldest first). With it a
+    controller knows which motion leaves the estimate next, so it can compensate the
+    estimate's lag."""
 
     def __post_init__(self):
         lo = check_number("speed_min", self.speed_min, 0.0, 1.0, "m/s", low_open=True)
@@ -78,6 +83,9 @@ class TrackingOptions:
         check_number("metric_window", self.metric_window, 0.0, 100.0, "s", low_open=True)
         check_number("settle_window", self.settle_window, 0.0, 100.0, "s")
         check_number("error_weight", self.error_weight, 0.0, 1e6)
+        if not isinstance(self.observe_window, bool):
+            raise ValueError(f"observe_window = {self.observe_window!r} is invalid: it must "
+                             "be true or false")
 
 
 def reference_at(n, levels, ramps, seg_start, ramp_len) -> np.ndarray:
@@ -191,6 +199,12 @@ class TrackingState:
         self.cur_sum = self.cur_sum + np.where(take, estimate, 0.0)
         self.cur_sq = self.cur_sq + np.where(take, estimate * estimate, 0.0)
 
+    def window_speeds(self) -> np.ndarray:
+        """(N, window - 1): the mean speed over each of the last window - 1 control periods,
+        from consecutive readings, oldest first [m/s]."""
+        order = (self.head + np.arange(self.window)) % self.window  # oldest reading first
+        return np.diff(self.buffer[:, order], axis=1) / self.period
+
     def _cur_ss(self) -> np.ndarray:
         with np.errstate(invalid="ignore", divide="ignore"):
             ss = self.cur_sq - self.cur_sum ** 2 / np.maximum(self.cur_n, 1)
@@ -235,6 +249,10 @@ def _estimate(k):
     return _state(k).estimate * 1e3
 
 
+def _window_speeds(k):
+    return _state(k).window_speeds() * 1e3
+
+
 class TrackingTask(Task):
     """Follow a speed reference of steps and ramps while the hanging weight steps."""
 
@@ -262,6 +280,10 @@ class TrackingTask(Task):
             ObsField("speed_estimate_mm_s", "mm/s", -v, v, _estimate),
             prev_action_field(c.action_dim),
         ]
+        w = self.options.estimate_window - 1
+        if self.options.observe_window and w > 0:
+            spec.append(ObsField("window_speed_mm_s", "mm/s", -v, v, _window_speeds, w,
+                                 tuple(f"window_speed_mm_s_{j}" for j in range(w))))
         if c.observe_load:
             spec.append(load_field(self.config.load_feature))
         return tuple(spec)

@@ -327,7 +327,6 @@ def _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale
     ny = MI[0]  # 2r + 5: [q, q', a, y, y', motional charge (2)]
     n_in = MI[1]  # 2r + 6: [q, q', V0 (2), V1 (2), F0 (2)]
     n_steps = volts.shape[0] - 1
-    m = rod_x.shape[0]
     n_rec = rec_off.shape[0]
     # records are motor-major, (M, records, ...) per field: each motor writes its own
     # consecutive rows (time-major writes would land a page apart, one TLB miss each);
