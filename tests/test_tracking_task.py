@@ -52,6 +52,7 @@ def test_registered_with_the_microstep_drive_and_encoder():
     ({"settle_window": -1.0}, "settle_window"),
     ({"error_weight": float("inf")}, "error_weight"),
     ({"observe_window": 1}, "observe_window"),
+    ({"error_floor": 0.0}, "error_floor"),
 ])
 def test_bad_options_raise_naming_the_field(options, field):
     with pytest.raises(ValueError, match=field):
@@ -200,6 +201,17 @@ def test_reward_parts():
         de, energy = info["electrical_energy_j"] - energy, info["electrical_energy_j"]
         assert info["reward_energy"] == pytest.approx(-2.0 * de * 1e3, rel=1e-9)
         assert set(TrackingTask.step_info_keys) <= set(info)
+
+
+def test_error_floor_sets_the_reward_s_relative_error():
+    """error_floor F: reward_error = -ln(1 + |r - v| / (|r| + F)), to 1e-12 relative."""
+    env = make(episode_duration=SHORT, task_options={"error_floor": 1e-2})
+    env.reset(seed=1)
+    for _ in range(20):
+        _, _, _, _, info = env.step(np.array([0.7], np.float32))
+        ref, est = info["reference_mps"], info["speed_estimate_mps"]
+        assert info["reward_error"] == pytest.approx(
+            -math.log1p(abs(ref - est) / (abs(ref) + 1e-2)), rel=1e-12)
 
 
 # --- the metrics against closed forms, on a made-up schedule and speed trajectory ---

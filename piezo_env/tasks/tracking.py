@@ -12,7 +12,7 @@ The speed is estimated from the encoder the way a driver does it: the difference
 position readings over the last ``estimate_window`` control periods, divided by that time.
 Reward per step (parts in the step info)::
 
-    reward_error = -error_weight * ln(1 + |r - v| / (|r| + speed_min))
+    reward_error = -error_weight * ln(1 + |r - v| / (|r| + error_floor))
     reward_energy = -energy_weight * electrical energy over the step [mJ]
     reward_clip = -clip_weight * volts cut off by the driver limits
 
@@ -45,7 +45,7 @@ class TrackingOptions:
 
     speed_min: float = 5e-5
     """Smallest reference magnitude [m/s], (0, 1]; also the floor of the relative error
-    in the reward."""
+    in the reward unless ``error_floor`` is set."""
     speed_max: float = 1e-2
     """Largest reference magnitude [m/s], [speed_min, 1]."""
     segments: int = 4
@@ -66,6 +66,11 @@ class TrackingOptions:
     velocity ripple is measured [s], [0, 100]."""
     error_weight: float = 1.0
     """Weight of the relative speed error term [-/step], [0, 1e6]."""
+    error_floor: float | None = None
+    """Floor of the reward's relative error [m/s], (0, 1]: the error is taken relative to
+    |r| + error_floor. None: speed_min. A floor near speed_max makes the reward close to
+    the absolute error (the metrics' measure); at speed_min every reference counts
+    alike."""
     observe_window: bool = False
     """Observe the estimate's window as well: the rod's mean speed over each of the last
     ``estimate_window - 1`` control periods from the encoder (oldest first). With it a
@@ -83,6 +88,8 @@ class TrackingOptions:
         check_number("metric_window", self.metric_window, 0.0, 100.0, "s", low_open=True)
         check_number("settle_window", self.settle_window, 0.0, 100.0, "s")
         check_number("error_weight", self.error_weight, 0.0, 1e6)
+        if self.error_floor is not None:
+            check_number("error_floor", self.error_floor, 0.0, 1.0, "m/s", low_open=True)
         if not isinstance(self.observe_window, bool):
             raise ValueError(f"observe_window = {self.observe_window!r} is invalid: it must "
                              "be true or false")
@@ -345,7 +352,8 @@ class TrackingTask(Task):
     def reward(self, core, rec) -> tuple[np.ndarray, dict]:
         o = self.options
         st = self.state(core)
-        rel = np.abs(st.reference - st.estimate) / (np.abs(st.reference) + o.speed_min)
+        floor = o.speed_min if o.error_floor is None else o.error_floor
+        rel = np.abs(st.reference - st.estimate) / (np.abs(st.reference) + floor)
         r_error = -o.error_weight * np.log1p(rel)
         r_energy, r_clip = self.driver_penalties(rec)
         return r_error + r_energy + r_clip, {"reward_error": r_error,
