@@ -65,15 +65,16 @@ reproduce: $(STAMP)
 	  --direction both --seeds 2 --out results
 	$(BIN)/python -m agents.evaluation.analysis results
 
-# The learned closed-loop controllers: three training seeds of configs/ppo_position.yaml and
-# one of configs/ppo_tracking.yaml, and their evaluation against the tuned PMD baselines
-# and the jog heuristic on the fixed held-out sets (docs/closedloop.md); the results (CSV,
-# JSON, figures) go to results/closedloop/. About 16 min on 2 cores.
+# The learned closed-loop controllers: three training seeds each of configs/ppo_position.yaml
+# and configs/ppo_tracking.yaml, and their evaluation against the tuned PMD baselines and
+# the jog heuristic on the fixed held-out sets (docs/closedloop.md); the results (CSV,
+# JSON, figures) go to results/closedloop/. About 50 min (the trainings run one after
+# another: ~5 min per position seed, ~11 min per tracking seed).
 # CL_TRAIN_ARGS adds piezo-train options to every training (a quick check:
 # make reproduce-closedloop CL_TRAIN_ARGS="--set total_timesteps=20000" CL_RUNS=runs/clq
 # CL_RESULTS=runs/clq/results).
 CL_SEEDS ?= 0 1 2
-CL_TRACK_SEEDS ?= 0
+CL_TRACK_SEEDS ?= 0 1 2
 CL_RUNS ?= runs/closedloop
 CL_RESULTS ?= results/closedloop
 CL_TRAIN_ARGS ?=

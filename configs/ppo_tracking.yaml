@@ -1,20 +1,27 @@
-# PPO on PiezoLegsSpeed-v0 (`make reproduce-closedloop` trains seed 0): follow a speed
-# reference of 4 segments (steps and ramps, 0.05-10 mm/s either way) under a weight (0-6 N,
-# observed) that steps once per episode; one microstep-rate action every 100 us, 1000 steps
-# per episode. The reward is the task's default (log relative speed error, docs/tasks.md).
-# About 1.5 M steps: ~5 min on 2 cores.
-# What the short trial showed (0.5 M steps, seed 0): the eval mean reward rose steadily,
-# -1560 -> -667; on the held-out profiles the RMS error after changes was 0.87 mm/s (the
-# tuned PMD speed loop: 0.51) with less ripple (0.048 against 0.080 mm/s), the largest
-# shortfall after the load step. Unlike the position task, an action shows in the speed
-# estimate (and the reward) within the 1 ms estimate window, and gamma 0.99 (10 ms) with
-# the default PPO optimisation learned from the start.
+# PPO on PiezoLegsSpeed-v0 (`make reproduce-closedloop` trains seeds 0, 1 and 2): follow a
+# speed reference of 4 segments (steps and ramps, 0.05-10 mm/s either way) under a weight
+# (0-6 N, observed) that steps once per episode; one microstep-rate action every 100 us,
+# 1000 steps per episode. 12 M steps: ~11 min per seed on one core.
+# How these settings were found (held-out RMS error after changes; tuned PMD loop 0.645
+# mm/s):
+# * The task's defaults, 1.5 M steps (the earlier config): 0.627 mm/s (0.97 x). The eval
+#   reward had levelled off by 1.25 M steps.
+# * The estimate the metric uses lags the rod by its 1 ms window: a rod that follows the
+#   reference exactly scores 0.46 x (agents/studies/tracking_floor.py). Observing the
+#   window's per-period speeds (task option observe_window) lets the policy compensate
+#   it. 4 M steps: 0.559 mm/s (0.87 x), with the eval reward 2.3 x better than before.
+# * The default reward takes the error relative to |r| + 0.05 mm/s, so it weighs the slow
+#   references most, where the metric counts absolute errors. error_floor 0.01 m/s makes
+#   the reward close to the absolute error. 4 M steps: 0.480 (0.74 x); 12 M steps: the
+#   final model 0.348 (0.54 x), while the best of 8-episode evaluations scored 0.422
+#   (0.65 x). Those evaluations were too noisy to pick the model, so this config uses 32.
 env_id: PiezoLegsSpeed-v0
 env:
   load_range: [0.0, 6.0]
   observe_load: true
+  task_options: {observe_window: true, error_floor: 0.01}
 n_envs: 64
-total_timesteps: 1500000
+total_timesteps: 12000000
 seed: 0
 torch_threads: 1
 checkpoint_freq: 1000000
@@ -33,4 +40,4 @@ policy:
   activation_fn: tanh
   log_std_init: -1.0
 normalize: {obs: true, reward: true}
-eval: {freq: 250000, n_episodes: 8}
+eval: {freq: 500000, n_episodes: 32}
