@@ -16,19 +16,21 @@ task's own estimator and metric code:
     for one step of D with window W and metric window M (steps): the errors are
     D (1 - k / W), k = 1..W, then 0, so the RMS is D sqrt(sum_{j<W} (j / W)^2 / M) =
     0.239 D for W = 10, M = 50.
-(b) ``capped``: the best any sequence of per-period rod displacements can do when the
-    rod's speed averaged over each control period is within +/- ``cap`` x the motor's top
-    speed (the fastest engineered drive at 0 N, lowering: results/results.csv's best,
-    12.8 mm/s). The metric is a mean of Euclidean norms of affine functions of those
-    speeds, so it is convex in them: the box-constrained optimum found here (L-BFGS-B from
-    the ideal rod) is the global one, a true lower bound for every controller whose rod
-    stays within the cap, whatever it observes. It can lead the reference and overshoot
-    to make the lagging estimate catch up, which the ideal rod does not.
+(b) ``causal``: the best a controller can do that cannot see a change coming, when the
+    rod's speed averaged over each control period stays within +/- ``cap`` x the motor's
+    top speed (the fastest engineered drive at 0 N, lowering, in results/results.csv:
+    12.8 mm/s). Up to each change the rod follows the reference exactly; after it, the
+    speeds over the change's metric window are chosen freely within the cap, knowing the
+    reference to come. A window's RMS is a Euclidean norm of an affine function of those
+    speeds, so it is convex in them, and the box-constrained optimum found here (L-BFGS-B
+    from the ideal rod) is the global one. The optimum overshoots right after a change so
+    that the lagging estimate catches up, which the ideal rod does not.
 
 The encoder's quantisation (1.22 nm, i.e. 1.2 um/s on a 1 ms estimate) is left out: it
-moves the floor by under 1 %. Both floors are far below what a real rod allows (it
-accelerates over several drive cycles, ripples with its gait and slows under a load step),
-so they are optimistic; a controller can only do worse.
+moves the floors by about 1 um/s. The ideal rod is a reference, not a bound: a
+controller that overshoots on purpose can beat it. The causal floor is a bound, and an
+optimistic one: a real rod accelerates over several drive cycles, ripples with its gait
+and slows under a load step.
 """
 
 from __future__ import annotations
