@@ -158,7 +158,7 @@ def bench_kernel(num_envs: int, seconds: float, repeats: int, backends) -> dict:
     for b in backends:
         venv = gym.make_vec("PiezoLegs-v0", num_envs=num_envs, backend=b)
         venv.reset(seed=0)
-        core = venv.unwrapped._core
+        core = venv.unwrapped.core
         c = core.config
         t = np.arange(64 * c.substeps + 1) * c.dt  # 64 control periods of the trapezoid
         v = Trapezoid().electrodes(t)
