@@ -40,6 +40,7 @@ __all__ = [
     "held_out_cases",
     "move_cases",
     "track_cases",
+    "track_draws",
     "as_policy",
     "run_cases",
     "evaluate_controller",
@@ -184,6 +185,13 @@ def as_policy(controller) -> Callable[[np.ndarray], np.ndarray]:
                     "object with predict(obs, deterministic=True) or a callable")
 
 
+def track_draws(task, cases) -> dict[str, np.ndarray]:
+    """The tracking task's per-episode draws (name -> (len(cases),)) that give ``cases``."""
+    o = task.options
+    per = [c.draws(task.episode_steps, o.segments, o.load_steps) for c in cases]
+    return {k: np.array([d[k] for d in per]) for k in per[0]}
+
+
 def _apply_cases(core, cases) -> None:
     """Write the cases into the sub-envs just reset (loads, targets or references)."""
     task = core.task
@@ -199,12 +207,9 @@ def _apply_cases(core, cases) -> None:
     elif task.name == "tracking":
         if not all(isinstance(c, TrackCase) for c in cases):
             raise TypeError("the tracking task runs TrackCase cases")
-        o = task.options
         core.set_load(idx, np.array([c.load for c in cases]))
-        per = [c.draws(task.episode_steps, o.segments, o.load_steps) for c in cases]
-        draws = {k: np.array([d[k] for d in per]) for k in per[0]}
         st = task.state(core)
-        st.reset(idx, draws, core.x_meas[idx])
+        st.reset(idx, track_draws(task, cases), core.x_meas[idx])
         st.energy[idx] = 0.0
     else:
         raise ValueError(f"no cases for task {task.name!r}: the closed-loop evaluation runs "

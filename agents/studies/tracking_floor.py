@@ -11,12 +11,12 @@ if the rod itself jumped to the new speed at once. Two floors on the held-out se
 (:data:`agents.closedloop.evaluate.HELD_OUT_PROFILES` x loads), both computed with the
 task's own estimator and metric code:
 
-(a) ``ideal``: a rod that moves exactly at the reference at every instant (no inertia,
+(a) ``ideal_floor``: a rod that moves exactly at the reference at every instant (no inertia,
     no gait, no load response; ``lead`` 1: one control period ahead of it). Closed form
     for one step of D with window W and metric window M (steps): the errors are
     D (1 - k / W), k = 1..W, then 0, so the RMS is D sqrt(sum_{j<W} (j / W)^2 / M) =
     0.239 D for W = 10, M = 50.
-(b) ``causal``: the best a controller can do that cannot see a change coming, when the
+(b) ``causal_floor``: the best a controller can do that cannot see a change coming, when the
     rod's speed averaged over each control period stays within +/- ``cap`` x the motor's
     top speed (the fastest engineered drive at 0 N, lowering, in results/results.csv:
     12.8 mm/s). Up to each change the rod follows the reference exactly; after it, the
@@ -43,11 +43,11 @@ import gymnasium as gym
 import numpy as np
 
 import piezo_env  # noqa: F401  (registers the ids)
-from agents.closedloop.evaluate import held_out_cases
+from agents.closedloop.evaluate import held_out_cases, track_draws
 from piezo_env.config import make_config
 from piezo_env.tasks.tracking import TrackingState, TrackingTask, reference_at
 
-__all__ = ["TOP_SPEED", "schedule", "metric_of", "ideal_floor", "capped_floor", "main"]
+__all__ = ["TOP_SPEED", "schedule", "metric_of", "ideal_floor", "causal_floor", "main"]
 
 TOP_SPEED = 12.8e-3
 """Top rod speed of the motor [m/s]: the fastest engineered drive at 0 N (lowering, the
@@ -63,9 +63,7 @@ def schedule(config=None, cases=None):
     o = task.options
     cases = held_out_cases("tracking") if cases is None else cases
     st = TrackingState(len(cases), o, task.episode_steps, c.control_period)
-    per = [cs.draws(task.episode_steps, o.segments, o.load_steps) for cs in cases]
-    draws = {k: np.array([d[k] for d in per]) for k in per[0]}
-    st.reset(np.arange(len(cases)), draws, np.zeros(len(cases)))
+    st.reset(np.arange(len(cases)), track_draws(task, cases), np.zeros(len(cases)))
     n = np.arange(task.episode_steps + 1)
     refs = np.stack([reference_at(np.full(len(cases), k), st.levels, st.ramps, st.seg_start,
                                   st.ramp_len) for k in n], axis=1)
@@ -94,7 +92,7 @@ def ideal_floor(config=None, cases=None, lead: int = 0) -> np.ndarray:
     return metric_of(task.config, cases, refs[:, idx])
 
 
-def capped_floor(config=None, cases=None, cap: float = 1.0, top_speed: float = TOP_SPEED,
+def causal_floor(config=None, cases=None, cap: float = 1.0, top_speed: float = TOP_SPEED,
                  max_iter: int = 5000) -> np.ndarray:
     """(b): per case, the lowest metric [m/s] a causal controller can reach when the rod's
     speed over each control period stays within +/- cap x top_speed: up to each change the
@@ -129,7 +127,7 @@ def capped_floor(config=None, cases=None, cap: float = 1.0, top_speed: float = T
                     return 0.0, np.zeros(n)
                 g_est = -err / (n * val)
                 gc = np.concatenate([[0.0], np.cumsum(g_est[::-1])])[::-1]
-                # d est_i / d u_j = 1 / w for i <= j + ... : u_j enters estimates i = j..j+w-1
+                # u[j] is seq[j + w - 1], which enters the estimates i = j .. j + w - 1
                 j = np.arange(n)
                 grad = (gc[j] - gc[np.minimum(j + w, n)]) / w
                 return val, grad
@@ -162,7 +160,7 @@ def main(argv=None) -> int:
            "pmd_mean_mps": base, "floors": {}}
     rows = [("ideal rod", ideal_floor()), ("ideal rod, one period ahead", ideal_floor(lead=1))]
     for cap in caps:
-        rows.append((f"causal, within +/- {cap:g} x top speed", capped_floor(cap=cap)))
+        rows.append((f"causal, within +/- {cap:g} x top speed", causal_floor(cap=cap)))
     print(f"{'floor':<36} {'mean [mm/s]':>12} {'x PMD':>7}  per case [mm/s]")
     for name, v in rows:
         ratio = v.mean() / base if base else float("nan")

@@ -31,24 +31,24 @@ def test_ideal_rod_matches_the_closed_form_of_one_step():
                                [rms1 / n_changes], rtol=1e-9)
 
 
-def test_capped_floor_lies_below_the_ideal_rod_and_vanishes_without_a_cap():
+def test_causal_floor_lies_below_the_ideal_rod_and_vanishes_without_a_cap():
     cases = held_out_cases("tracking")[:2]
     ideal = tf.ideal_floor(cases=cases)
     top = max(abs(v) for cs in cases for v in cs.levels)
-    capped = tf.capped_floor(cases=cases, cap=1.0, top_speed=top)  # the ideal rod fits
+    capped = tf.causal_floor(cases=cases, cap=1.0, top_speed=top)  # the ideal rod fits
     assert np.all(capped <= ideal + 1e-12)
     assert np.all(capped > 0)  # a step of 5 mm/s cannot be caught within 4 mm/s at once
     # with speeds up to 100 x the largest level, one period can undo the window's past
-    free = tf.capped_floor(cases=cases, cap=100.0, top_speed=top)
+    free = tf.causal_floor(cases=cases, cap=100.0, top_speed=top)
     np.testing.assert_allclose(free, 0.0, atol=1e-7 * top)
 
 
-def test_capped_floor_of_a_step_from_rest_within_the_cap():
+def test_causal_floor_of_a_step_from_rest_within_the_cap():
     # from rest to D with a cap of w D: the first period at w D puts the estimate on D at
     # once, then D: error-free; with a cap of D the ideal rod is the best (the estimate can
     # rise no faster than D / w per period, which is what the ideal rod does)
     cases = _one_step_case()
     task, _, st, _ = tf.schedule(cases=cases)
-    assert tf.capped_floor(cases=cases, cap=st.window, top_speed=D)[0] < 1e-9 * D
-    np.testing.assert_allclose(tf.capped_floor(cases=cases, cap=1.0, top_speed=D),
+    assert tf.causal_floor(cases=cases, cap=st.window, top_speed=D)[0] < 1e-9 * D
+    np.testing.assert_allclose(tf.causal_floor(cases=cases, cap=1.0, top_speed=D),
                                tf.ideal_floor(cases=cases), rtol=1e-6)
