@@ -152,6 +152,11 @@ class PiezoLegsConfig:
     """'sensor' (what a controller measures) or 'full' (adds leg tips and contact forces)."""
     observe_load: bool = False
     """Append L0 [N] to the observation."""
+    observe_phase: bool = False
+    """Microstep mode: append the driver's position in its waveform table as (cos, sin) of
+    its phase within the full step [-] (entries ``table_phase_cos``, ``table_phase_sin``,
+    last). Under load the rod follows the legs within a step and loses ground at the
+    handovers between leg pairs, so a controller can use where the next handover lies."""
     load_feature: Literal["linear", "sqrt"] = "linear"
     """How ``observe_load`` shows L0: 'linear' (L0 [N], entry ``load_n``) or 'sqrt'
     (sqrt(L0) [sqrt(N)], entry ``load_sqrt_n``: the light loads spread over more of the
@@ -240,6 +245,10 @@ class PiezoLegsConfig:
         _number("encoder_latency", self.encoder_latency, 0, 100, integer=True)
         _choice("observe", self.observe, OBSERVE)
         _flag("observe_load", self.observe_load)
+        _flag("observe_phase", self.observe_phase)
+        if self.observe_phase and self.action_mode != "microstep":
+            raise ValueError(f"observe_phase = True needs action_mode 'microstep' (the "
+                             f"driver's table phase), got {self.action_mode!r}")
         _choice("load_feature", self.load_feature, ("linear", "sqrt"))
         _number("position_noise", self.position_noise, 0.0, 1e-3, "m")
         _number("energy_weight", self.energy_weight, 0.0, 1e6, "1/mJ")

@@ -251,6 +251,39 @@ def test_log_error_observation():
     assert _log_error(k)[0] == pytest.approx(math.log10(2.0))
 
 
+def test_phase_observation():
+    """observe_phase=True appends (cos, sin) of the table phase; after n steps at a constant
+    action a the table has advanced by sign(a) |a|^3 x max_rate x T x n microsteps (the
+    action map's closed form), of which the phase is the part within one 8192-microstep
+    full step. The field needs the microstep action mode."""
+    env = gym.make(ID, load=0.0, observe_phase=True)
+    names = env.unwrapped.observation_names
+    assert names[-2:] == ("table_phase_cos", "table_phase_sin")
+    assert env.observation_space.shape == (5,)
+    np.testing.assert_array_equal(env.observation_space.low[-2:], [-1.0, -1.0])
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_allclose(obs[-2:], [1.0, 0.0])  # the table starts at phase 0
+    core = env.unwrapped.core
+    max_rate = core.player.max_rate
+    for a, n in ((0.7, 13), (-0.9, 29)):
+        p0 = float(core.table_position[0])
+        for _ in range(n):
+            obs, *_ = env.step(np.array([a], np.float32))
+        rate = math.copysign(abs(float(np.float32(a))) ** 3, a) * max_rate
+        p = p0 + rate * 1e-4 * n
+        assert float(core.table_position[0]) == pytest.approx(p, rel=1e-9)
+        angle = 2 * math.pi * (p % 8192) / 8192
+        np.testing.assert_allclose(obs[-2:], [math.cos(angle), math.sin(angle)], atol=1e-6)
+    for bad in ({"action_mode": "waveform"}, {"action_mode": "channels"}):
+        with pytest.raises(ValueError, match="observe_phase"):
+            gym.make(ID, observe_phase=True, **bad)
+    with pytest.raises(ValueError, match="observe_phase"):
+        gym.make(ID, observe_phase="yes")
+    # the driver's state, not the task's: the tracking task observes it the same way
+    track = gym.make("PiezoLegsSpeed-v0", observe_phase=True)
+    assert track.unwrapped.observation_names[-2:] == ("table_phase_cos", "table_phase_sin")
+
+
 def test_zero_action_holds_the_table_still():
     """Action 0 commands microstep rate 0: the table position stays 0 and the driver
     outputs stay at the table's voltages there (0, 0, 12, 12 V on the Delta at phase 0),

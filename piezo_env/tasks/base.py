@@ -70,6 +70,23 @@ def prev_action_field(action_dim: int) -> ObsField:
     return ObsField("prev_action", "-", -1.0, 1.0, _read_prev_action, action_dim)
 
 
+def _read_phase(core) -> np.ndarray:
+    from ..physics.microstep import MICROSTEPS_PER_STEP
+
+    angle = (2.0 * np.pi / MICROSTEPS_PER_STEP) * np.mod(core.table_position,
+                                                         MICROSTEPS_PER_STEP)
+    return np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+
+def phase_field() -> ObsField:
+    """The driver's position in its waveform table (microstep action mode) as the angle
+    2 pi (position mod 8192) / 8192 [rad] of one full step: (cos, sin) [-]. The driver keeps
+    this count itself; it tells a controller where in the step cycle the legs are (which
+    pair carries the rod, how close the next handover is)."""
+    return ObsField("table_phase", "-", -1.0, 1.0, _read_phase, 2,
+                    ("table_phase_cos", "table_phase_sin"))
+
+
 def _read_sqrt_load(core) -> np.ndarray:
     return np.sqrt(core.cond.load)
 
@@ -105,6 +122,8 @@ class Task(ABC):
         self.config = config
         self.options = self.make_options(config.task_options)
         self.fields = self.observation_spec()
+        if config.observe_phase:  # the driver's own state, the same for every task
+            self.fields += (phase_field(),)
         lo, hi = [], []
         for f in self.fields:
             lo += [f.low] * f.size
