@@ -108,6 +108,13 @@ class PiezoLegsConfig:
     waveform mode, whose step is 1 / (frequency * steps_per_cycle)."""
     episode_duration: float = 0.02
     """Simulated time after which an episode is truncated [s], [1e-5, 100]."""
+    settle_time: float = 0.0
+    """Time the motor holds at rest under its load before each episode [s], [0, 1]: the
+    action of rest (rate 0 at table phase 0 in the microstep mode, 0 V in the others) is
+    played for round(settle_time / control_period) periods, then the rod's position, the
+    time and the energy are counted from there. The episode then starts from the loaded
+    equilibrium, as a move of a held motor does, instead of with the weight just hung on
+    (which sags the rod by about 0.6 um/N within ~8 ms). Not in the waveform mode."""
     load: float | None = None
     """Fixed hanging weight L0 [N], [0, 50]; None: drawn per episode from load_range."""
     load_range: tuple = (0.0, 6.0)
@@ -205,6 +212,10 @@ class PiezoLegsConfig:
         _number("episode_duration", self.episode_duration, 1e-5, 100.0, "s")
         if self.action_mode != "waveform" and self.episode_duration < self.control_period:
             raise ValueError("episode_duration must be at least one control_period")
+        _number("settle_time", self.settle_time, 0.0, 1.0, "s")
+        if self.settle_time > 0.0 and self.action_mode == "waveform":
+            raise ValueError(f"settle_time = {self.settle_time!r} s needs a fixed control "
+                             "period: it must be 0 in the waveform mode")
         if self.load is not None:
             _number("load", self.load, 0.0, LOAD_MAX, "N")
         lr = self.load_range

@@ -220,6 +220,8 @@ class PiezoLegsCore:
             self.table_position[idx] = 0.0
             self.rate = self.rate.copy()
             self.rate[idx] = 0.0
+        if c.settle_time > 0.0:
+            self._settle(idx)
         if self.encoder is not None:
             self.enc_state = self.encoder.reset(self.enc_state, idx, 0.0)
             self.counts = self.counts.copy()
@@ -233,6 +235,39 @@ class PiezoLegsCore:
             "actuation": cond.actuation[idx, 0, 0].copy(),
             **self.task.reset_info(self, idx),
         }
+
+    def _settle(self, idx: np.ndarray) -> None:
+        """Hold the motors ``idx`` (just reset) at rest under their loads for the config's
+        ``settle_time``: the action of rest through the same driver and physics as a step,
+        as one run of the backend; then their rod position is counted from where it came
+        to rest (the rod's velocity, the legs and contacts keep their settled state)."""
+        c = self.config
+        k = idx.size
+        n = max(1, round(c.settle_time / c.control_period))
+        u = self.u[idx]
+        chunks = []
+        for _ in range(n):  # the slew limit is sequential; vectorised over motors
+            if self.microstep:
+                volts, _, _, _ = self.player.play(np.zeros(k), self.table_position[idx], u,
+                                                  c.control_period, c.substeps)
+                elec = np.concatenate((volts, volts), axis=-1)
+                u = volts[-1]
+            else:
+                rest = np.broadcast_to(self._action_of_rest(), (k, self.action_dim))
+                elec, u, _ = self.player.play(rest, u, self._copies)
+            chunks.append(elec if not chunks else elec[1:])
+        cond = self.cond
+        sub = Conditions(cond.load[idx], cond.preload[idx], cond.mass[idx],
+                         type(cond.friction)(*(x[idx] for x in cond.friction)),
+                         cond.actuation[idx])
+        state = MotorState(*(field[idx] for field in self.state))
+        st, out, _, _ = rollout(self.model, state, np.concatenate(chunks, axis=0), sub,
+                                backend=self._backend)
+        for full, part in zip(self.state, st, strict=True):
+            full[idx] = part
+        self.state.rod_x[idx] = 0.0
+        self.u[idx] = u
+        self.tip[idx], self.normal[idx], self.friction[idx] = out.tip, out.normal, out.friction
 
     def set_load(self, idx, load) -> None:
         """Change the hanging weight L0 [N] of the motors ``idx`` now (a load step within an

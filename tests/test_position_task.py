@@ -284,6 +284,57 @@ def test_phase_observation():
     assert track.unwrapped.observation_names[-2:] == ("table_phase_cos", "table_phase_sin")
 
 
+def test_settle_time_starts_the_episode_from_the_loaded_equilibrium():
+    """settle_time holds the motor at rest for whole control periods before the episode:
+    the result is the state that n steps of the action of rest reach from a plain reset
+    (the core's own step path as the reference, to rounding), with the rod's position
+    counted from there. Without it the weight sags the rod to an elastic equilibrium,
+    linear in the load (sag(6 N) = 3 sag(2 N) to 1e-6 once the transient has died out);
+    with 10 ms of it the rod then
+    stays within 1 nm over an 80 ms episode at every load up to 6 N (the holding
+    requirement)."""
+    from piezo_env.config import PiezoLegsConfig
+    from piezo_env.core import PiezoLegsCore
+
+    loads = [0.0, 2.0, 4.0, 6.0]
+    n = 100  # 10 ms of 100 us periods
+    kw = piezo_env.ENV_IDS[ID]["kwargs"]
+    plain = PiezoLegsCore(PiezoLegsConfig(**{**kw, "settle_time": 0.0}), 4)
+    held = PiezoLegsCore(PiezoLegsConfig(**{**kw, "settle_time": n * 1e-4}), 4)
+    for core in (plain, held):
+        for i, load in enumerate(loads):
+            core.reset([i], {"load": load})
+    rest = np.zeros((4, 1))
+    for _ in range(n):
+        plain.step(rest)
+    a, b = plain.state, held.state
+    np.testing.assert_allclose(b.legs, a.legs, rtol=1e-9, atol=1e-18)
+    np.testing.assert_allclose(b.rod_v, a.rod_v, rtol=1e-6, atol=1e-12)
+    np.testing.assert_array_equal(b.rod_x, 0.0)
+    np.testing.assert_array_equal(held.t, 0.0)
+    np.testing.assert_array_equal(held.u, plain.u)
+    for _ in range(n):  # the static equilibrium: the transient has died out by 20 ms
+        plain.step(rest)
+    sag = plain.state.rod_x
+    assert abs(sag[0]) < 1e-15 and sag[3] < -3e-6  # none unloaded, micrometres under 6 N
+    assert sag[3] == pytest.approx(3 * sag[1], rel=1e-6)
+    assert sag[2] == pytest.approx(2 * sag[1], rel=1e-6)
+    for _ in range(800):
+        _, _, _, _, info = held.step(rest)
+    assert np.abs(held.state.rod_x).max() < 1e-9
+    assert np.all(info["electrical_energy_j"] < 1e-12)  # a powered hold draws no current
+
+
+@pytest.mark.parametrize("kw,field", [
+    ({"settle_time": -1e-3}, "settle_time"),
+    ({"settle_time": 2.0}, "settle_time"),
+    ({"settle_time": 1e-3, "action_mode": "waveform"}, "settle_time"),
+])
+def test_bad_settle_time_raises_naming_it(kw, field):
+    with pytest.raises(ValueError, match=field):
+        gym.make(ID, **kw)
+
+
 def test_zero_action_holds_the_table_still():
     """Action 0 commands microstep rate 0: the table position stays 0 and the driver
     outputs stay at the table's voltages there (0, 0, 12, 12 V on the Delta at phase 0),
