@@ -325,6 +325,26 @@ def test_settle_time_starts_the_episode_from_the_loaded_equilibrium():
     assert np.all(info["electrical_energy_j"] < 1e-12)  # a powered hold draws no current
 
 
+def test_under_load_the_rod_follows_within_a_step_and_slips_at_handovers():
+    """From a held start, a tenth of a step played slowly (a = 0.1 for 40 ms, no handover)
+    moves the rod by the same distance at 6 N as unloaded (the leg tips carry it; within
+    2 %); several steps at a moderate rate (a = 0.4: 6.4 steps) lift the unloaded rod by
+    some 20 um but let 6 N slide down (docs/closedloop.md, "Position under load")."""
+    from piezo_env.config import PiezoLegsConfig
+    from piezo_env.core import PiezoLegsCore
+
+    kw = piezo_env.ENV_IDS[ID]["kwargs"]
+    core = PiezoLegsCore(PiezoLegsConfig(**{**kw, "settle_time": 0.01}), 4)
+    for i, load in enumerate((0.0, 6.0, 0.0, 6.0)):
+        core.reset([i], {"load": load})
+    a = np.array([[0.1], [0.1], [0.4], [0.4]])
+    for _ in range(400):
+        core.step(a)
+    x = core.state.rod_x
+    assert x[0] > 4e-7 and x[1] == pytest.approx(x[0], rel=0.02)
+    assert x[2] > 1.5e-5 and x[3] < 0.0
+
+
 @pytest.mark.parametrize("kw,field", [
     ({"settle_time": -1e-3}, "settle_time"),
     ({"settle_time": 2.0}, "settle_time"),
