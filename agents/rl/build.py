@@ -52,10 +52,13 @@ def make_vec_env(cfg: TrainConfig, n_envs: int, seed: int | None, **overrides: A
 def make_eval_env(cfg: TrainConfig, seed: int) -> Any:
     """The periodic-evaluation env: one episode per sub-env, each at a fixed load spread
     evenly over the training load range (the configured fixed load, if any), so that
-    successive evaluations, and the best-model choice, compare like with like."""
+    successive evaluations, and the best-model choice, compare like with like; with
+    ``eval.repeat_episodes`` every reset reseeds it with ``seed``, so the task's own
+    draws repeat too."""
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
     n = max(1, cfg.eval.n_episodes)
+    repeat = cfg.eval.repeat_episodes
     ec = resolve.env_config(cfg)
     if ec.load is not None:
         loads = [float(ec.load)] * n
@@ -67,6 +70,8 @@ def make_eval_env(cfg: TrainConfig, seed: int) -> Any:
         """Re-applies the per-sub-env loads at every reset()."""
 
         def reset(self):
+            if repeat:
+                self.venv.seed(seed)
             self.venv.set_options([{"load": x} for x in loads])
             return self.venv.reset()
 

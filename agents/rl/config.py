@@ -129,6 +129,11 @@ class EvalConfig:
     training load range (deterministic loads, so evaluations compare like with like)."""
     deterministic: bool = True
     """Evaluate the policy's mean action."""
+    repeat_episodes: bool = False
+    """Replay the same episodes at every evaluation: the eval env is reseeded with its own
+    seed before each one, so the task's per-episode draws (targets, reference profiles,
+    load steps) repeat and the best model is chosen on equal draws, not on which draws an
+    evaluation happened to get. False: each evaluation draws anew."""
 
 
 @dataclass

@@ -135,3 +135,26 @@ def test_resume_with_changed_spaces_without_normalisation(tiny_config, tmp_path,
     err = capsys.readouterr().err
     assert "does not match the model" in err and "cannot change on --resume" in err
     assert tree() == before
+
+
+@pytest.mark.parametrize("repeat", [True, False])
+def test_eval_env_repeats_its_episodes_when_asked(repeat):
+    """eval.repeat_episodes reseeds the evaluation env at every reset, so each evaluation
+    gets the same per-episode draws (here the position task's targets, which the first
+    observation entry shows); without it each evaluation draws anew. The loads are fixed
+    either way."""
+    import numpy as np
+
+    from agents.rl.build import make_eval_env
+    from agents.rl.config import from_dict
+
+    cfg = from_dict({"env_id": "PiezoLegsPosition-v0", "n_envs": 4,
+                     "normalize": {"obs": False, "reward": False},
+                     "eval": {"n_episodes": 4, "repeat_episodes": repeat}})
+    env = make_eval_env(cfg, 123)
+    try:
+        first, second = env.reset(), env.reset()
+    finally:
+        env.close()
+    assert (np.array_equal(first, second)) is repeat
+    np.testing.assert_array_equal(first[:, 0] != 0.0, True)  # drawn targets
