@@ -1,6 +1,6 @@
 # Full lifting run (`make reproduce` trains 3 seeds): PiezoLegs-v0 (channels), L0 drawn
-# in 0-7 N as 7 N x u**4 (load_skew 4: half the draws below 0.44 N) and observed, a
-# 12.5 us control period, 12 M steps (~9 min on one core at ~24 k steps/s).
+# in 0-7 N as 7 N x u**3 (load_skew 3: half the draws below 0.88 N) and observed, a
+# 12.5 us control period, gamma 0.99, 24 M steps (~16 min on one core at ~25 k steps/s).
 # The drive clock runs at 2500 Hz (32 control steps per cycle at the driver's cycle-frequency
 # cap, where the tuned trapezoid sits) and the observation is 'full' (leg tips and contact
 # forces). The policy's exported cycles replay open loop (results/), so the learned drive
@@ -21,19 +21,27 @@
 #   0.993 / 0.989 and 14.95 / 15.06 / 14.21 N; tuned trapezoid 15.15 N). Better stall
 #   loads for two seeds, a worse worst seed: not kept.
 env_id: PiezoLegs-v0
+# * gamma 0.98 (these settings otherwise, with load_skew 4 and 12 M steps: the earlier
+#   shipped config), 3 seeds: 0.989 / 0.993 / 0.989 worst ratio, all at 0 N. The 0 N gap is
+#   the discount's horizon: gamma 0.98 looks ~50 steps (0.6 ms, 1.5 drive cycles) ahead;
+#   gamma 0.99 closes it (1.000 at 0 N) but learns the heavy loads more slowly (12 M:
+#   0.925 at 7 N; 24 M: 0.980). load_skew 3 with 24 M steps restores 6-7 N: seeds 0 / 1 /
+#   2 at 0.998-1.016 / 0.998-1.011 / 0.996-1.016 over 0-7 N; stall loads 14.98 / 14.44 /
+#   14.40 N (tuned trapezoid 15.15 N; gamma 0.98: 14.95 / 15.06 / 14.21). docs/sweeps.md
+#   has every run ("After the sweeps").
 # friction: slip, the paper's slip-velocity law, under which results/ were produced (the
 # default law is now 'stiction', which also holds the load at rest).
 env:
   friction: slip
   direction: lift
   load_range: [0.0, 7.0]
-  load_skew: 4.0
+  load_skew: 3.0
   control_period: 1.25e-5
   observe_load: true
   observe: full
   clock_frequency: 2500.0
 n_envs: 128
-total_timesteps: 12000000
+total_timesteps: 24000000
 seed: 0
 torch_threads: 1
 checkpoint_freq: 2000000
@@ -41,7 +49,7 @@ ppo:
   n_steps: 256
   batch_size: 8192
   n_epochs: 5
-  gamma: 0.98
+  gamma: 0.99
   gae_lambda: 0.95
   learning_rate: 3.0e-4
   lr_schedule: linear
