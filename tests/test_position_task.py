@@ -345,6 +345,24 @@ def test_under_load_the_rod_follows_within_a_step_and_slips_at_handovers():
     assert x[2] > 1.5e-5 and x[3] < 0.0
 
 
+def test_settle_time_in_the_channels_mode_holds_at_zero_volts():
+    """In the channels mode the action of rest is 0 V: after 5 ms of settling under 4 N
+    the rod position counts from 0 and the rod is at rest (stiction), where a plain reset
+    lets the weight sag it by micrometres over the first steps."""
+    held = gym.make("PiezoLegs-v0", load=4.0, settle_time=5e-3)
+    plain = gym.make("PiezoLegs-v0", load=4.0)
+    for env in (held, plain):
+        env.reset(seed=0)
+    assert held.unwrapped.core.state.rod_x[0] == 0.0
+    assert abs(held.unwrapped.core.state.rod_v[0]) < 1e-5  # m/s, from -1e-3 mid-sag
+    rest = held.unwrapped.core._action_of_rest().astype(np.float32)
+    for _ in range(40):  # 1 ms of 25 us periods
+        held.step(rest)
+        plain.step(rest)
+    assert abs(held.unwrapped.core.state.rod_x[0]) < 1e-9
+    assert plain.unwrapped.core.state.rod_x[0] < -1e-7
+
+
 @pytest.mark.parametrize("kw,field", [
     ({"settle_time": -1e-3}, "settle_time"),
     ({"settle_time": 2.0}, "settle_time"),

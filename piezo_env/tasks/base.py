@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from ..physics.microstep import MICROSTEPS_PER_STEP
 from ..physics.scalars import const
 
 if TYPE_CHECKING:
@@ -71,8 +72,6 @@ def prev_action_field(action_dim: int) -> ObsField:
 
 
 def _read_phase(core) -> np.ndarray:
-    from ..physics.microstep import MICROSTEPS_PER_STEP
-
     angle = (2.0 * np.pi / MICROSTEPS_PER_STEP) * np.mod(core.table_position,
                                                          MICROSTEPS_PER_STEP)
     return np.stack([np.cos(angle), np.sin(angle)], axis=1)
