@@ -69,8 +69,8 @@ reproduce: $(STAMP)
 # The learned closed-loop controllers: three training seeds each of configs/ppo_position.yaml
 # and configs/ppo_tracking.yaml, and their evaluation against the tuned PMD baselines and
 # the jog heuristic on the fixed held-out sets (docs/closedloop.md); the results (CSV,
-# JSON, figures) go to results/closedloop/. About 50 min (the trainings run one after
-# another: ~5 min per position seed, ~11 min per tracking seed).
+# JSON, figures) go to results/closedloop/. About 75 min (the trainings run one after
+# another: ~5 min per position seed, ~20 min per tracking seed).
 # CL_TRAIN_ARGS adds piezo-train options to every training (a quick check:
 # make reproduce-closedloop CL_TRAIN_ARGS="--set total_timesteps=20000" CL_RUNS=runs/clq
 # CL_RESULTS=runs/clq/results).

@@ -1,7 +1,7 @@
 # PPO on PiezoLegsSpeed-v0 (`make reproduce-closedloop` trains seeds 0, 1 and 2): follow a
 # speed reference of 4 segments (steps and ramps, 0.05-10 mm/s either way) under a weight
 # (0-6 N, observed) that steps once per episode; one microstep-rate action every 100 us,
-# 1000 steps per episode. 12 M steps: ~11 min per seed on one core.
+# 1000 steps per episode. 12 M steps: ~20 min per seed on one core.
 # How these settings were found (held-out RMS error after changes; tuned PMD loop 0.645
 # mm/s):
 # * The task's defaults, 1.5 M steps (the earlier config): 0.627 mm/s (0.97 x). The eval
@@ -15,6 +15,11 @@
 #   the reward close to the absolute error. 4 M steps: 0.480 (0.74 x); 12 M steps: the
 #   final model 0.348 (0.54 x), while the best of 8-episode evaluations scored 0.422
 #   (0.65 x). Those evaluations were too noisy to pick the model, so this config uses 32.
+# * 10 epochs of 1024-sample minibatches (8 x the gradient steps per rollout, as in the
+#   position config) and evaluations that replay the same 32 episodes each time
+#   (eval.repeat_episodes), 3 seeds: best models 0.397 / 0.317 / 0.350 (0.355 pooled,
+#   0.55 x), final models 0.338 / 0.352 / 0.327
+#   (5 epochs of 4096: best 0.393 / 0.415 / 0.412, final 0.348 / 0.400 / 0.408).
 env_id: PiezoLegsSpeed-v0
 env:
   load_range: [0.0, 6.0]
@@ -28,8 +33,8 @@ checkpoint_freq: 1000000
 progress_bar: false
 ppo:
   n_steps: 256
-  batch_size: 4096
-  n_epochs: 5
+  batch_size: 1024
+  n_epochs: 10
   gamma: 0.99
   gae_lambda: 0.95
   learning_rate: 3.0e-4
@@ -40,4 +45,4 @@ policy:
   activation_fn: tanh
   log_std_init: -1.0
 normalize: {obs: true, reward: true}
-eval: {freq: 500000, n_episodes: 32}
+eval: {freq: 500000, n_episodes: 32, repeat_episodes: true}
