@@ -80,7 +80,9 @@ CL_RUNS ?= runs/closedloop
 CL_RESULTS ?= results/closedloop
 CL_TRAIN_ARGS ?=
 reproduce-closedloop: $(STAMP)
-	rm -rf $(CL_RUNS)
+	@if [ -e $(CL_RUNS) ]; then \
+	  echo "error: $(CL_RUNS) exists; move it away or pass CL_RUNS=<new dir> (earlier runs are never deleted)"; \
+	  exit 2; fi
 	for s in $(CL_SEEDS); do \
 	  $(BIN)/piezo-train --config configs/ppo_position.yaml --set seed=$$s $(CL_TRAIN_ARGS) \
 	    --out $(CL_RUNS)/position_seed$$s || exit 1; \
