@@ -245,15 +245,16 @@ class PiezoLegsCore:
         k = idx.size
         n = max(1, round(c.settle_time / c.control_period))
         u = self.u[idx]
+        rate, position = np.zeros(k), self.table_position[idx]  # the table stays put
+        rest = np.broadcast_to(self._action_of_rest(), (k, self.action_dim))
         chunks = []
         for _ in range(n):  # the slew limit is sequential; vectorised over motors
             if self.microstep:
-                volts, _, _, _ = self.player.play(np.zeros(k), self.table_position[idx], u,
-                                                  c.control_period, c.substeps)
+                volts, _, _, _ = self.player.play(rate, position, u, c.control_period,
+                                                  c.substeps)
                 elec = np.concatenate((volts, volts), axis=-1)
                 u = volts[-1]
             else:
-                rest = np.broadcast_to(self._action_of_rest(), (k, self.action_dim))
                 elec, u, _ = self.player.play(rest, u, self._copies)
             chunks.append(elec if not chunks else elec[1:])
         cond = self.cond
