@@ -123,6 +123,12 @@ class PiezoLegsConfig:
     """Shape of the L0 draw, [0.1, 10]: L0 = low + (high - low) * u**load_skew with u
     uniform on [0, 1). 1: uniform; above 1 light loads are drawn more often (2: a quarter of
     the draws fall in the lowest 1/16 of the range), below 1 heavy ones."""
+    load_beta: tuple | None = None
+    """Beta(a, b) shape of the L0 draw instead of ``load_skew``: L0 = low + (high - low) X
+    with X ~ Beta(a, b), a and b in [0.05, 20]; None: ``load_skew``'s power law (which is
+    Beta(1 / s, 1)). With both below 1 the draws gather at both ends of the range, e.g.
+    (1/3, 0.5): light loads as with s = 3, and heavy ones as often as uniform draws give
+    them in the top eighth of the range. Needs ``load_skew`` = 1."""
     direction: Literal["lift", "lower"] = "lift"
     """Task direction: 'lift' (move the weight up, +x) or 'lower' (move it down)."""
     voltage_min: float = 0.0
@@ -148,6 +154,13 @@ class PiezoLegsConfig:
     rate_curve: float = 3.0
     """Microstep mode: rate = sign(a) |a|^rate_curve x the largest rate (max_frequency x
     8192 microsteps/s), so small actions command fine rates, [1, 5]."""
+    hold_action: bool = False
+    """Microstep mode: a second action entry, the hold. When it is > 0 the driver holds
+    (rate 0: the table position and the electrode voltages stay where they are and static
+    friction holds the rod), whatever the first entry commands. Under load the rod's speed
+    is not monotonic in the rate (docs/closedloop.md, "Position under load"), so a hold of
+    its own lets a controller stop without steering through the rates at which the load
+    slides the rod down."""
     encoder_resolution: float = 0.0
     """Linear encoder's count [m] (1.22e-9 for a Mercury II-class encoder), 0 or
     [1e-12, 1e-3]; 0: the position sensor is not quantised."""
@@ -227,6 +240,17 @@ class PiezoLegsConfig:
             raise ValueError(f"load_range = {lr!r} is invalid: low must not exceed high")
         object.__setattr__(self, "load_range", (lo, hi))
         object.__setattr__(self, "load_skew", _number("load_skew", self.load_skew, 0.1, 10.0))
+        if self.load_beta is not None:
+            lb = self.load_beta
+            if not isinstance(lb, (tuple, list)) or len(lb) != 2:
+                raise ValueError(f"load_beta = {lb!r} is invalid: it must be None or a pair "
+                                 "(a, b), each in [0.05, 20]")
+            ab = (_number("load_beta[0]", lb[0], 0.05, 20.0),
+                  _number("load_beta[1]", lb[1], 0.05, 20.0))
+            if self.load_skew != 1.0:
+                raise ValueError(f"load_beta = {lb!r} replaces load_skew: load_skew must be 1, "
+                                 f"got {self.load_skew!r}")
+            object.__setattr__(self, "load_beta", ab)
         _choice("direction", self.direction, ("lift", "lower"))
         vmin = _number("voltage_min", self.voltage_min, -100.0, 100.0, "V")
         vmax = _number("voltage_max", self.voltage_max, -100.0, 100.0, "V")
@@ -251,6 +275,10 @@ class PiezoLegsConfig:
         _number("clock_frequency", self.clock_frequency, 1e-3, 1e5, "Hz")
         _choice("microstep_table", self.microstep_table, MICROSTEP_TABLES)
         _number("rate_curve", self.rate_curve, 1.0, 5.0)
+        _flag("hold_action", self.hold_action)
+        if self.hold_action and self.action_mode != "microstep":
+            raise ValueError(f"hold_action = True needs action_mode 'microstep' (it holds the "
+                             f"microstep rate at 0), got {self.action_mode!r}")
         if self.encoder_resolution != 0:
             _number("encoder_resolution", self.encoder_resolution, 1e-12, 1e-3, "m")
         _number("encoder_latency", self.encoder_latency, 0, 100, integer=True)
@@ -292,8 +320,9 @@ class PiezoLegsConfig:
 
     @property
     def action_dim(self) -> int:
-        return {"channels": 4, "electrodes": 8, "microstep": 1}.get(self.action_mode,
-                                                                     self.waveform_samples + 1)
+        if self.action_mode == "microstep":
+            return 2 if self.hold_action else 1
+        return {"channels": 4, "electrodes": 8}.get(self.action_mode, self.waveform_samples + 1)
 
     @property
     def substeps(self) -> int:

@@ -320,6 +320,8 @@ class PiezoLegsCore:
             c = self.config
             a0 = a[:, 0]
             cmd = np.sign(a0) * np.abs(a0) ** c.rate_curve * self.player.max_rate
+            if c.hold_action:  # the hold entry > 0: rate 0, whatever a0 commands
+                cmd = np.where(a[:, 1] > 0.0, 0.0, cmd)
             volts, self.table_position, clipped, _ = self.player.play(
                 cmd, self.table_position, self.u, c.control_period, c.substeps)
             self.rate = cmd

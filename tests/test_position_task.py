@@ -387,6 +387,60 @@ def test_zero_action_holds_the_table_still():
     assert abs(core.state.rod_x[0]) < 1.22e-9 and core.counts[0] == 0
 
 
+def test_hold_action_holds_the_rate_at_zero():
+    """hold_action=True adds a second action entry: > 0 holds (rate 0) whatever the first
+    entry commands, so the step is bit for bit the plain env's step at action 0; <= 0 plays
+    the first entry as the plain env does. The reference is the plain (one-entry) env on
+    the same seed and load, step by step."""
+    kw = {"load_range": (4.0, 4.0), "observe_load": True, "episode_duration": 8e-3}
+    held = gym.make(ID, hold_action=True, **kw)
+    plain = gym.make(ID, **kw)
+    assert held.action_space.shape == (2,)
+    # the previous action is observed whole: one entry more
+    assert held.observation_space.shape[0] == plain.observation_space.shape[0] + 1
+    held.reset(seed=3)
+    plain.reset(seed=3)
+    hc, pc = held.unwrapped.core, plain.unwrapped.core
+    for k in range(60):
+        a0 = 0.8 if k < 30 else -0.6
+        hold = 1.0 if k % 7 in (3, 4) else -0.5
+        held.step(np.array([a0, hold], np.float32))
+        plain.step(np.array([0.0 if hold > 0 else a0], np.float32))
+        assert hc.state.rod_x[0] == pc.state.rod_x[0]
+        assert hc.table_position[0] == pc.table_position[0]
+        if hold > 0:
+            assert hc.rate[0] == 0.0
+    for bad in ({"action_mode": "waveform"}, {"action_mode": "channels"}):
+        with pytest.raises(ValueError, match="hold_action"):
+            gym.make(ID, hold_action=True, **bad)
+    with pytest.raises(ValueError, match="hold_action"):
+        gym.make(ID, hold_action=1)
+
+
+def test_pmd_loop_drives_a_hold_action_env_unheld():
+    """The PMD loop bound to a hold_action env appends a hold entry of -1 (not held) to
+    every action: its moves are bit for bit those it makes in the plain env."""
+    from agents.closedloop import PMDController
+    from agents.closedloop.residual import baseline_gains
+
+    kw = {"load_range": (2.0, 2.0), "observe_load": True, "episode_duration": SHORT}
+    runs = []
+    for hold in (False, True):
+        env = gym.make(ID, hold_action=hold, **kw)
+        ctl = PMDController(baseline_gains("position")).bind(env)
+        obs, _ = env.reset(seed=5)
+        xs = []
+        for _ in range(40):
+            a = ctl.act(obs[None].astype(float))
+            assert a.shape == (1, 2 if hold else 1)
+            if hold:
+                assert a[0, 1] == -1.0
+            obs, *_ = env.step(a[0].astype(np.float32))
+            xs.append(env.unwrapped.core.state.rod_x[0])
+        runs.append(xs)
+    assert runs[0] == runs[1]
+
+
 def test_check_env():
     with warnings.catch_warnings():
         warnings.simplefilter("error")

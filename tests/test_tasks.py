@@ -93,6 +93,34 @@ def test_load_skew_shapes_the_load_draw():
         PiezoLegsConfig(load_skew=0.0)
 
 
+def test_load_beta_shapes_the_load_draw():
+    """load_beta (a, b): L0 = low + (high - low) X, X ~ Beta(a, b). Against scipy's Beta
+    CDF: the fractions of 8000 draws below 1/8 and above 7/8 of the range (binomial, 6
+    sigma <= 0.034); a Kolmogorov-Smirnov test at p > 1e-3; the draw is numpy's beta, value
+    for value. It refuses a bad pair and a load_skew other than 1, naming the field."""
+    from scipy import stats
+
+    from piezo_env.config import PiezoLegsConfig
+    a, b = 1.0 / 3.0, 0.5
+    task = SpeedTask(PiezoLegsConfig(load_range=(0.0, 7.0), load_beta=[a, b]))
+    assert task.config.load_beta == (a, b)
+    rng = np.random.default_rng(5)
+    x = np.array([task.reset_load(rng) for _ in range(8000)]) / 7.0
+    assert x.min() >= 0.0 and x.max() <= 1.0
+    for frac, ref in ((np.mean(x < 1 / 8), stats.beta.cdf(1 / 8, a, b)),
+                      (np.mean(x > 7 / 8), stats.beta.sf(7 / 8, a, b))):
+        assert abs(frac - ref) < 0.034
+    assert stats.kstest(x, stats.beta(a, b).cdf).pvalue > 1e-3
+    r1, r2 = np.random.default_rng(6), np.random.default_rng(6)
+    assert [task.reset_load(r1) for _ in range(5)] == list(7.0 * r2.beta(a, b, 5))
+    for bad, field in (((0.0, 1.0), r"load_beta\[0\]"), ((1.0, 30.0), r"load_beta\[1\]"),
+                       ((1.0,), "load_beta")):
+        with pytest.raises(ValueError, match=field):
+            PiezoLegsConfig(load_beta=bad)
+    with pytest.raises(ValueError, match="load_skew must be 1"):
+        PiezoLegsConfig(load_beta=(0.5, 0.5), load_skew=3.0)
+
+
 @pytest.mark.parametrize("env_id", ["PiezoLegs-v0", "PiezoLegsPosition-v0", "PiezoLegsSpeed-v0"])
 def test_sqrt_load_feature(env_id):
     """load_feature='sqrt' observes sqrt(L0) (closed form) in the last entry of every task;

@@ -53,6 +53,7 @@ def test_registered_with_the_microstep_drive_and_encoder():
     ({"error_weight": float("inf")}, "error_weight"),
     ({"observe_window": 1}, "observe_window"),
     ({"error_floor": 0.0}, "error_floor"),
+    ({"window_weight": 1e4}, "window_weight"),
 ])
 def test_bad_options_raise_naming_the_field(options, field):
     with pytest.raises(ValueError, match=field):
@@ -212,6 +213,32 @@ def test_error_floor_sets_the_reward_s_relative_error():
         ref, est = info["reference_mps"], info["speed_estimate_mps"]
         assert info["reward_error"] == pytest.approx(
             -math.log1p(abs(ref - est) / (abs(ref) + 1e-2)), rel=1e-12)
+
+
+def test_window_weight_weighs_the_metric_windows():
+    """window_weight W: reward_error is (1 + W) x the plain env's inside the metric window
+    after a change (c < n <= c + round(metric_window / T), c every segment start and load
+    step, by hand from the drawn schedule) and equal to it outside, on the same seed and
+    actions (to 1e-12 relative); both cases occur."""
+    opts = {"segments": 4, "metric_window": 1e-3, "load_steps": 1}
+    plain = make(episode_duration=SHORT, task_options=opts)
+    heavy = make(episode_duration=SHORT, task_options={**opts, "window_weight": 3.0})
+    plain.reset(seed=4)
+    heavy.reset(seed=4)
+    st = heavy.unwrapped.core.task.state(heavy.unwrapped.core)
+    changes = st.change_steps()[0]
+    seen = set()
+    for n in range(1, 100):
+        a = np.array([0.6 if n < 50 else -0.4], np.float32)
+        _, _, _, _, ip = plain.step(a)
+        _, _, _, _, ih = heavy.step(a)
+        inside = bool(np.any((n > changes) & (n <= changes + 10)))
+        seen.add(inside)
+        assert ih["reward_error"] == pytest.approx((4.0 if inside else 1.0)
+                                                   * ip["reward_error"], rel=1e-12)
+    assert seen == {True, False}
+    with pytest.raises(ValueError, match="window_weight"):
+        make(task_options={"window_weight": -1.0})
 
 
 # --- the metrics against closed forms, on a made-up schedule and speed trajectory ---

@@ -218,6 +218,9 @@ class _Batched:
         self.dt = _check("dt", dt, lo_open=True)
         self.max_rate = _check("max_rate", max_rate, lo_open=True)
         self.rate_curve = _check("rate_curve", rate_curve, 1.0, 5.0)
+        self.hold_action = False
+        """The env has the hold entry (``hold_action``): actions get a column of -1 (not
+        held: the loop commands its rates, rate 0 included, itself)."""
         self.names = dict(names or {})
         unknown = [k for k in self.names if k not in self._roles]
         if unknown:
@@ -253,6 +256,7 @@ class _Batched:
         self.dt = float(c.control_period)
         self.max_rate = float(core.player.max_rate)
         self.rate_curve = float(c.rate_curve)
+        self.hold_action = bool(c.hold_action)
         self._set_names(core.task.observation_names)
         self.reset(core.num_envs)
         return self
@@ -282,8 +286,12 @@ class _Batched:
         return cls(*args, **kwargs).bind(env)
 
     def to_action(self, rate) -> np.ndarray:
-        """Rates (N,) [microsteps/s] -> actions (N, 1) of the env's microstep mode."""
-        return rate_to_action(rate, self.max_rate, self.rate_curve)[:, None]
+        """Rates (N,) [microsteps/s] -> actions (N, 1) of the env's microstep mode ((N, 2)
+        with the hold entry at -1 where the env has ``hold_action``)."""
+        a = rate_to_action(rate, self.max_rate, self.rate_curve)[:, None]
+        if self.hold_action:
+            a = np.concatenate((a, np.full_like(a, -1.0)), axis=1)
+        return a
 
     def act(self, obs) -> np.ndarray:  # pragma: no cover - subclasses
         raise NotImplementedError

@@ -190,8 +190,12 @@ class Task(ABC):
 
     def draw_load(self, rng: np.random.Generator) -> float:
         """One hanging weight [N] from ``load_range``: ``low + (high - low) * u**load_skew``
-        with ``u`` uniform on [0, 1) (``load_skew = 1``: uniform)."""
+        with ``u`` uniform on [0, 1) (``load_skew = 1``: uniform), or ``low + (high - low)
+        * X`` with X ~ Beta(``load_beta``)."""
         c = self.config
+        if c.load_beta is not None:
+            lo, hi = c.load_range
+            return lo + (hi - lo) * rng.beta(*c.load_beta)
         if c.load_skew == 1.0:
             return rng.uniform(*c.load_range)
         lo, hi = c.load_range

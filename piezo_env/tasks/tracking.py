@@ -66,6 +66,10 @@ class TrackingOptions:
     velocity ripple is measured [s], [0, 100]."""
     error_weight: float = 1.0
     """Weight of the relative speed error term [-/step], [0, 1e6]."""
+    window_weight: float = 0.0
+    """Extra weight of the error term in the metric windows [-], [0, 1e3]: a step inside
+    the ``metric_window`` after any change weighs (1 + window_weight) x error_weight, so
+    the reward counts the moments the metric counts. 0: every step weighs the same."""
     error_floor: float | None = None
     """Floor of the reward's relative error [m/s], (0, 1]: the error is taken relative to
     |r| + error_floor. None: speed_min. A floor near speed_max makes the reward close to
@@ -88,6 +92,7 @@ class TrackingOptions:
         check_number("metric_window", self.metric_window, 0.0, 100.0, "s", low_open=True)
         check_number("settle_window", self.settle_window, 0.0, 100.0, "s")
         check_number("error_weight", self.error_weight, 0.0, 1e6)
+        check_number("window_weight", self.window_weight, 0.0, 1e3)
         if self.error_floor is not None:
             check_number("error_floor", self.error_floor, 0.0, 1.0, "m/s", low_open=True)
         if not isinstance(self.observe_window, bool):
@@ -144,6 +149,8 @@ class TrackingState:
         self.cur_sq = z(n)
         self.tot_n = z(n, np.int64)
         self.tot_ss = z(n)
+        self.in_window = z(n, bool)
+        """Whether the last sample lies in the metric window after a change."""
 
     def reset(self, idx, draws: dict, x0) -> None:
         s, m = self.levels.shape[1], self.load_at.shape[1]
@@ -158,6 +165,7 @@ class TrackingState:
         self.change_sq[idx] = 0.0
         self.change_n[idx] = 0
         self.stretch_start[idx] = -1
+        self.in_window[idx] = False
         for a in (self.cur_n, self.cur_sum, self.cur_sq, self.tot_n, self.tot_ss):
             a[idx] = 0
         self.reference = self.reference.copy()
@@ -186,6 +194,7 @@ class TrackingState:
         inside = (n[:, None] > ch) & (n[:, None] <= ch + self.metric_steps)
         self.change_sq = self.change_sq + np.where(inside, (e * e)[:, None], 0.0)
         self.change_n = self.change_n + inside
+        self.in_window = inside.any(axis=1)
         # ripple: std of the estimate within constant-reference stretches after settling
         rows = np.arange(n.size)
         k = np.searchsorted(self.seg_start, n, side="right") - 1
@@ -355,6 +364,8 @@ class TrackingTask(Task):
         floor = o.speed_min if o.error_floor is None else o.error_floor
         rel = np.abs(st.reference - st.estimate) / (np.abs(st.reference) + floor)
         r_error = -o.error_weight * np.log1p(rel)
+        if o.window_weight:
+            r_error = r_error * (1.0 + o.window_weight * st.in_window)
         r_energy, r_clip = self.driver_penalties(rec)
         return r_error + r_energy + r_clip, {"reward_error": r_error,
                                               "reward_energy": r_energy,
