@@ -1,5 +1,6 @@
 """SB3 callbacks of piezo-train: the progress bar, the mean rod speed of each rollout,
-periodic atomic checkpoints, and the periodic evaluation (with its mean rod speed) whose
+periodic atomic checkpoints, the policy warm-up (value updates only at the start), and the
+periodic evaluation (with its mean rod speed) whose
 best model is replaced only by a strictly better mean reward (also across resumed
 segments, via best/best.json).
 """
@@ -14,7 +15,8 @@ from typing import Any
 from agents.rl.checkpoints import read_best, save_best, save_checkpoint
 from agents.rl.config import TrainConfig
 
-__all__ = ["ProgressBar", "SpeedEvalCallback", "make_callbacks"]
+__all__ = ["PolicyWarmup", "ProgressBar", "SpeedEvalCallback", "make_callbacks",
+           "policy_parameters"]
 
 
 def _progress_callback_base():
@@ -123,6 +125,49 @@ class ProgressBar(_progress_callback_base()):
             self.bar.close()
 
 
+def policy_parameters(policy) -> list:
+    """The parameters of an SB3 ActorCriticPolicy that act (the policy network, the action
+    head and the log std), not the value network's."""
+    import torch
+
+    params = list(policy.mlp_extractor.policy_net.parameters())
+    params += list(policy.action_net.parameters())
+    if isinstance(getattr(policy, "log_std", None), torch.nn.Parameter):
+        params.append(policy.log_std)
+    return params
+
+
+class PolicyWarmup(_progress_callback_base()):
+    """Freezes the acting parameters (:func:`policy_parameters`) until ``until`` timesteps
+    have been collected: the updates before then train the value network only. Frozen
+    parameters get no gradient, so Adam leaves them (and their moments) untouched. A run
+    resumed past ``until`` starts unfrozen."""
+
+    def __init__(self, until: int):
+        super().__init__()
+        self.until = int(until)
+        self.frozen = False
+
+    def _set(self, frozen: bool) -> None:
+        for p in policy_parameters(self.model.policy):
+            p.requires_grad_(not frozen)
+        self.frozen = frozen
+
+    def _on_training_start(self) -> None:
+        self._set(self.model.num_timesteps < self.until)
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:  # before this rollout's update
+        if self.frozen and self.model.num_timesteps > self.until:
+            self._set(False)
+
+    def _on_training_end(self) -> None:
+        if self.frozen:
+            self._set(False)
+
+
 def make_callbacks(cfg: TrainConfig, run: Path, eval_env: Any, segment: str, total: int
                    ) -> Any:
     """The CallbackList of a training segment: rollout speed logger, progress bar up to
@@ -183,6 +228,8 @@ def make_callbacks(cfg: TrainConfig, run: Path, eval_env: Any, segment: str, tot
 
     bar = ProgressBar(total, cfg.progress_bar)
     cbs = [SpeedLogger(), bar]
+    if cfg.ppo.policy_warmup > 0:
+        cbs.append(PolicyWarmup(cfg.ppo.policy_warmup))
     step_calls = lambda t: max(1, t // cfg.n_envs)  # noqa: E731 - callbacks count vec steps
     if cfg.checkpoint_freq > 0:
         cbs.append(Checkpoint(step_calls(cfg.checkpoint_freq)))

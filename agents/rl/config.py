@@ -86,6 +86,12 @@ class PPOConfig:
     """Resample the gSDE noise every n steps (-1: once per rollout)."""
     normalize_advantage: bool = True
     """Normalise the advantages per minibatch."""
+    policy_warmup: int = 0
+    """Timesteps at the start of training during which only the value network learns: the
+    policy (its log std included) stays frozen, so the critic fits the initial policy
+    before the first policy update moves it (useful for a residual on a tuned loop,
+    whose early updates would perturb a good controller on an untrained critic's
+    advantages). 0: no warm-up."""
 
 
 @dataclass
@@ -403,6 +409,8 @@ def _check_ranges(cfg: TrainConfig, where: str) -> None:
          "a finite number > 0")
     need("ppo.target_kl", p.target_kl is None or (finite(p.target_kl) and p.target_kl > 0),
          "null (no early stop) or a finite number > 0")
+    need("ppo.policy_warmup", 0 <= p.policy_warmup <= cfg.total_timesteps,
+         f"an integer in [0, total_timesteps = {cfg.total_timesteps}]")
     need("ppo.sde_sample_freq", p.sde_sample_freq >= -1,
          "an integer >= 1, or -1 (once per rollout)")
     for name in ("net_arch", "vf_arch"):

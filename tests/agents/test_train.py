@@ -158,3 +158,47 @@ def test_eval_env_repeats_its_episodes_when_asked(repeat):
         env.close()
     assert (np.array_equal(first, second)) is repeat
     np.testing.assert_array_equal(first[:, 0] != 0.0, True)  # drawn targets
+
+
+def test_policy_warmup_trains_the_value_network_only_until_its_end(tiny_config, tmp_path):
+    """ppo.policy_warmup = 1024 with rollouts of 1024 steps: the first update (at 1024
+    collected steps, not past the warm-up) leaves every acting parameter (policy net,
+    action head, log std) bit for bit as initialised while the value network moves; the
+    second (at 2048) moves the policy too. A warm-up beyond total_timesteps is refused,
+    naming the key."""
+    import torch
+    import yaml
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from agents.rl.callbacks import policy_parameters
+    from agents.rl.config import ConfigError, from_dict
+
+    tiny = yaml.safe_load(tiny_config.read_text())
+    snaps = []
+
+    class Snap(BaseCallback):
+        def _grab(self):
+            pol = self.model.policy
+            snaps.append(([p.detach().clone() for p in policy_parameters(pol)],
+                          [p.detach().clone() for p in pol.mlp_extractor.value_net.parameters()]
+                          + [p.detach().clone() for p in pol.value_net.parameters()]))
+
+        def _on_rollout_start(self):  # after the previous rollout's update
+            self._grab()
+
+        def _on_step(self):
+            return True
+
+    cfg = from_dict({**tiny, "total_timesteps": 3072,
+                     "ppo": {**tiny["ppo"], "policy_warmup": 1024}})
+    train(cfg, tmp_path / "run", log=lambda *a: None, extra_callbacks=[Snap()])
+    assert len(snaps) == 3  # initial, after update 1, after update 2
+
+    def same(a, b):
+        return all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+
+    (p0, v0), (p1, v1), (p2, v2) = snaps
+    assert same(p0, p1) and not same(v0, v1)
+    assert not same(p1, p2) and not same(v1, v2)
+    with pytest.raises(ConfigError, match="ppo.policy_warmup"):
+        from_dict({**tiny, "ppo": {**tiny["ppo"], "policy_warmup": 4096}})
