@@ -182,7 +182,12 @@ def learned_policy(pr: PolicyRun):
         o = np.asarray(obs, np.float32)
         if norm is not None and norm.norm_obs:
             o = norm.normalize_obs(o)
-        return model.predict(o, deterministic=True)[0]
+        # one row at a time: the network's batched forward pass rounds differently for
+        # another batch size, and under stick-slip a case's closed loop can turn that into
+        # a different episode; row by row, a case's result does not depend on the cases
+        # evaluated beside it
+        return np.concatenate([model.predict(o[i:i + 1], deterministic=True)[0]
+                               for i in range(o.shape[0])])
 
     from agents.rl.residual_env import residual_of
 

@@ -175,3 +175,23 @@ def test_eval_refuses_a_mix_with_the_speed_task(position_run, trained_run, tmp_p
     assert eval_main([str(position_run), str(trained_run), "--out", str(out)]) == 2
     assert "separate piezo-eval calls" in _err(capsys)
     assert not out.exists()
+
+
+@needs_training
+def test_learned_actions_do_not_depend_on_the_batch(position_run):
+    """The learned policy's action for an observation is the same whether it is evaluated
+    alone or in a batch of 32 (bit for bit): a case's evaluation does not depend on the
+    cases run beside it. The reference is the single-row call."""
+    import gymnasium as gym
+    import numpy as np
+
+    from agents.evaluation.policy import resolve_run
+
+    pr = resolve_run(position_run, "final")
+    act = cl.learned_policy(pr)
+    space = gym.make(pr.cfg.env_id, **cl._env_kwargs(pr)).observation_space
+    space.seed(0)
+    obs = np.stack([space.sample() for _ in range(32)]) * 1e-3  # spread over a few units
+    batch = act(obs)
+    alone = np.concatenate([act(obs[i:i + 1]) for i in range(32)])
+    np.testing.assert_array_equal(batch, alone)
