@@ -1,6 +1,7 @@
 # Full lifting run (`make reproduce` trains 3 seeds): PiezoLegs-v0 (channels), L0 drawn
-# in 0-7 N as 7 N x u**3 (load_skew 3: half the draws below 0.88 N) and observed, a
-# 12.5 us control period, gamma 0.99, 24 M steps (~16 min on one core at ~25 k steps/s).
+# in 0-7 N as 7 N x Beta(1/4, 1/2) (load_beta: draws at both ends, 48 % below 1 N and 15 %
+# above 6 N) and observed, a 12.5 us control period, gamma 0.99, 24 M steps (~16 min on
+# one core at ~25 k steps/s).
 # The drive clock runs at 2500 Hz (32 control steps per cycle at the driver's cycle-frequency
 # cap, where the tuned trapezoid sits) and the observation is 'full' (leg tips and contact
 # forces). The policy's exported cycles replay open loop (results/), so the learned drive
@@ -29,13 +30,17 @@ env_id: PiezoLegs-v0
 #   2 at 0.998-1.016 / 0.998-1.011 / 0.996-1.016 over 0-7 N; stall loads 14.98 / 14.44 /
 #   14.40 N (tuned trapezoid 15.15 N; gamma 0.98: 14.95 / 15.06 / 14.21). docs/sweeps.md
 #   has every run ("After the sweeps").
+# * load_beta [0.25, 0.5] instead of load_skew 3 (configs/sweeps/lift_load_beta.yaml): as
+#   many light draws, three times the heavy ones. Seeds 0 / 1 / 2 at 0.998 or above at
+#   every load, stall loads 15.09 / 15.05 / 15.11 N (load_skew 3: 14.98 / 14.44 / 14.40).
+#   [0.25, 0.3] (28 % of the draws above 6 N), seed 0: stall 15.63 N but 0.989 at 0 N.
 # friction: slip, the paper's slip-velocity law, under which results/ were produced (the
 # default law is now 'stiction', which also holds the load at rest).
 env:
   friction: slip
   direction: lift
   load_range: [0.0, 7.0]
-  load_skew: 3.0
+  load_beta: [0.25, 0.5]
   control_period: 1.25e-5
   observe_load: true
   observe: full

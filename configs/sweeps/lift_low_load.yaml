@@ -17,8 +17,11 @@
 #   piezo-sweep configs/sweeps/lift_low_load.yaml
 base: ../ppo_lift.yaml
 out: runs/sweeps/lift_low_load
-set:  # (pinned to the lifting config of the time: 8 M steps; its 25 us period is in the grid)
+set:  # (pinned to the lifting config of the time: gamma 0.98, 8 M steps; its 25 us period
+      # is in the grid)
   env.load_range: [0.0, 0.0]
+  env.load_beta: null
+  ppo.gamma: 0.98
   total_timesteps: 8000000
 grid:
   env.control_period: [2.5e-5, 1.25e-5]

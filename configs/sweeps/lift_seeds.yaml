@@ -1,16 +1,13 @@
-# The shipped lifting settings (configs/ppo_lift.yaml: gamma 0.99, load_skew 3, 24 M steps
-# at 12.5 us over 0-7 N) over three training seeds: do they hold beyond seed 0? 3 trials,
-# two at a time on 2 cores (about 16 min each).
-#
-# How the settings were found (piezo-train runs with --set on the earlier gamma 0.98,
-# load_skew 4, 12 M-step config, seed 0, best model, ratio to the best engineered drive;
-# every run is in docs/sweeps.md, "After the sweeps"):
-#   gamma 0.99, s = 4, 12 M: 1.000 at 0 N, 0.959 / 0.925 at 6 / 7 N
-#   gamma 0.99, s = 4, 24 M: 1.000 at 0 N, 0.995 / 0.980 at 6 / 7 N
-#   gamma 0.99, s = 3, 24 M: 0.998-1.016 at every load (these settings)
+# The shipped lifting settings (configs/ppo_lift.yaml: gamma 0.99, loads 0-7 N drawn as
+# 7 N x Beta(1/4, 1/2), 24 M steps at 12.5 us) over three training seeds: do they hold
+# beyond seed 0? 3 trials, two at a time on 2 cores (about 17 min each). The load draw was
+# chosen in lift_load_beta.yaml; the earlier load_skew 3 settings' seeds are in
+# lift_seeds_skew3.yaml.
 #
 # Result (results/sweeps/lift_seeds/, the three trials are the runs behind results/):
-# every seed at 0.996 or above at every load; stall loads 14.4-15.0 N (tuned 15.15 N).
+# every seed at 0.998 or above at every load; stall loads 15.05-15.11 N (tuned 15.15 N;
+# load_skew 3: 14.40-14.98 N). The trials were trained with piezo-train on the same
+# config; the sweep took them as already trained (as --resume does) and evaluated them.
 #
 #   piezo-sweep configs/sweeps/lift_seeds.yaml
 base: ../ppo_lift.yaml

@@ -19,9 +19,11 @@
 #
 #   piezo-sweep configs/sweeps/load_skew.yaml
 out: runs/sweeps/load_skew
-set:
+set:  # (pinned to the configs of the time: gamma 0.98, power-law draws, 12 M steps)
   env.control_period: 1.25e-5
   env.load_range: [0.0, 7.0]
+  env.load_beta: null
+  ppo.gamma: 0.98
   total_timesteps: 12000000
 grid:
   config: [../ppo_lift.yaml, ../ppo_lower.yaml]

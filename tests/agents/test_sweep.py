@@ -204,3 +204,15 @@ def test_example_sweep_files_are_valid(name, tmp_path):
     assert len(sw.trials) == 6 if sw.grid else sw.search["num_samples"] == 16
     assert sw.evaluate["loads"] == [0.0, 2.0, 4.0, 6.0]
     assert not ray.is_initialized()
+
+
+def test_every_committed_sweep_file_loads(tmp_path):
+    """Every sweep file in configs/sweeps/ validates (its base, grid or search and every
+    override), so a committed sweep can be rerun as it stands."""
+    root = Path(__file__).resolve().parents[2] / "configs" / "sweeps"
+    files = sorted(root.glob("*.yaml"))
+    assert len(files) >= 5
+    for f in files:
+        sw = load_sweep(f, out=tmp_path / f.stem)
+        assert sw.trials or sw.search
+    assert not ray.is_initialized()
