@@ -11,7 +11,7 @@
 #
 # Result (results/sweeps/lift_load_beta/, ratio to the best engineered drive, stall load;
 # tuned trapezoid 15.15 N): [0.25, 0.5] 0.998-1.016 over 0-7 N, 15.09 N; [0.25, 0.3]
-# 0.989 at 0 N, 15.63 N. The first is shipped (configs/ppo_lift.yaml), its three seeds in
+# 0.989 at 0 N, 15.63 N; [0.2, 0.35] 0.993 at 7 N, 14.64 N. The first is shipped (configs/ppo_lift.yaml), its three seeds in
 # configs/sweeps/lift_seeds.yaml. The trials are the piezo-train runs of these settings
 # (the sweep took them as already trained, as --resume does).
 #

@@ -1,0 +1,28 @@
+base: /work/main/configs/ppo_lift.yaml
+out: runs/sweeps/lift_load_beta
+grid:
+  env.load_beta:
+  - - 0.25
+    - 0.5
+  - - 0.25
+    - 0.3
+  - - 0.2
+    - 0.35
+resources:
+  cpus: 1
+  gpus: 0
+max_concurrent: 2
+evaluate:
+  loads:
+  - 0
+  - 1
+  - 2
+  - 3
+  - 4
+  - 5
+  - 6
+  - 7
+  seeds: 2
+  model: best
+  baselines: true
+set: {}
