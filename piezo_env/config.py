@@ -127,8 +127,8 @@ class PiezoLegsConfig:
     """Beta(a, b) shape of the L0 draw instead of ``load_skew``: L0 = low + (high - low) X
     with X ~ Beta(a, b), a and b in [0.05, 20]; None: ``load_skew``'s power law (which is
     Beta(1 / s, 1)). With both below 1 the draws gather at both ends of the range, e.g.
-    (1/3, 0.5): light loads as with s = 3, and heavy ones as often as uniform draws give
-    them in the top eighth of the range. Needs ``load_skew`` = 1."""
+    (0.25, 0.5): 26 % of the draws in the lowest 1/70 of the range (s = 3: 24 %) and 15 %
+    in its top seventh (s = 3: 5 %). Needs ``load_skew`` = 1."""
     direction: Literal["lift", "lower"] = "lift"
     """Task direction: 'lift' (move the weight up, +x) or 'lower' (move it down)."""
     voltage_min: float = 0.0
