@@ -8,7 +8,9 @@ own env per load and seed, with the load fixed and domain randomisation off (the
 motor the baselines run on); a policy is evaluated in the direction it was trained for.
 Every baseline (:mod:`agents.openloop.baselines`) runs on the batched physics under the same
 driver limits. Speeds are means over the second half of the episode. The learned drive is
-exported (``waveform.csv``, :mod:`agents.evaluation.export`) and replayed open loop.
+exported (``waveform.csv``, :mod:`agents.evaluation.export`) and replayed open loop. A
+lifting drive that still lifts at the heaviest load of the sweep has its stall load
+measured above it (:mod:`agents.evaluation.stall`; ``--no-stall-search`` extrapolates).
 
 Writes to ``--out`` (default ``RUN_DIR/eval``, or ``runs/eval`` without a run):
 ``results.csv``, ``results.json`` (rows, column meanings, per-drive summary),
@@ -31,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.evaluation import closedloop_eval, export
+from agents.evaluation import closedloop_eval, export, stall
 from agents.evaluation.policy import (
     EvalError,
     PolicyRun,
@@ -138,8 +140,13 @@ def stall_load(loads: Sequence[float], speeds: Sequence[float]) -> tuple[float, 
 
 def evaluate(runs: list[PolicyRun], loads: Sequence[float], directions: Sequence[str],
              n_seeds: int, out: Path, budget: bl.Budget | None = None,
-             log: Callable[..., Any] = print, plots: bool = True) -> dict:
-    """Evaluate policies and baselines; write results and figures to ``out``."""
+             log: Callable[..., Any] = print, plots: bool = True,
+             stall_search: bool = True) -> dict:
+    """Evaluate policies and baselines; write results and figures to ``out``.
+
+    ``stall_search``: a lifting drive that still lifts at the sweep's heaviest load has its
+    stall load measured at the stall (:mod:`agents.evaluation.stall`); False: extrapolated
+    from the two heaviest loads (flagged ``stall_extrapolated``)."""
     if closedloop_eval.is_closed_loop(runs):  # position / tracking runs: their own set
         return closedloop_eval.evaluate(runs, out, plots=plots, log=log)
     t0 = time.time()
@@ -220,14 +227,24 @@ def evaluate(runs: list[PolicyRun], loads: Sequence[float], directions: Sequence
             if load == _plot_load(loads, pr.cfg):
                 details[d][pr.name] = _detail_from_replay(cyc, rep, f"PPO ({pr.run.name})")
     # --- stall loads
+    stalls: dict[str, tuple[float, bool]] = {}
+    searched: dict = {}
+    if "lift" in directions:
+        for drive in dict.fromkeys(r["drive"] for r in rows if r["direction"] == "lift"):
+            rs = [r for r in rows if r["direction"] == "lift" and r["drive"] == drive]
+            stalls[drive] = stall_load([r["load_n"] for r in rs],
+                                       [r["speed_mm_s"] for r in rs])
+        if stall_search:
+            searched = _search_stalls(stalls, loads, params, settings[directions.index("lift")],
+                                      runs, n_seeds, log)
+            stalls.update({k: (v["stall_load_n"] if v["stall_load_n"] is not None
+                               else float("inf"), v["stall_load_n"] is None)
+                           for k, v in searched.items()})
     summary: dict = {}
     for d in directions:
         for drive in dict.fromkeys(r["drive"] for r in rows if r["direction"] == d):
             rs = [r for r in rows if r["direction"] == d and r["drive"] == drive]
-            if d == "lift":
-                s, ext = stall_load([r["load_n"] for r in rs], [r["speed_mm_s"] for r in rs])
-            else:
-                s, ext = float("nan"), False
+            s, ext = stalls[drive] if d == "lift" else (float("nan"), False)
             for r in rs:
                 r["stall_load_n"] = s
                 r["stall_extrapolated"] = ext
@@ -236,6 +253,9 @@ def evaluate(runs: list[PolicyRun], loads: Sequence[float], directions: Sequence
                 "speed_mm_s": {f"{r['load_n']:g}": r["speed_mm_s"] for r in rs},
                 "mean_speed_mm_s": float(np.mean([r["speed_mm_s"] for r in rs])),
             }
+            if d == "lift":
+                summary[d][drive]["stall_source"] = (
+                    "search" if drive in searched else "extrapolated" if ext else "sweep")
     # --- files
     write_results_csv(out / "results.csv", rows)
     # one CSV per policy: waveform.csv, or waveform_<run>.csv when several are evaluated
@@ -254,6 +274,9 @@ def evaluate(runs: list[PolicyRun], loads: Sequence[float], directions: Sequence
         "columns": COLUMNS,
         "rows": [{k: json_value(v) for k, v in r.items()} for r in rows],
         "summary": summary,
+        "stall_search": {k: {"stall_load_n": json_value(v["stall_load_n"]),
+                             "loads_n": v["loads_n"], "speeds_mm_s": v["speeds_mm_s"]}
+                         for k, v in searched.items()},
         "baseline_drives": {d: {n: [r["drive"] for r in sweeps[d]["baselines"][n]]
                                 for n in bl.BASELINES} for d in directions},
         "driver_limits": {d: sweeps[d]["settings"]["limits"] for d in directions},
@@ -265,6 +288,25 @@ def evaluate(runs: list[PolicyRun], loads: Sequence[float], directions: Sequence
     }
     (out / "results.json").write_text(json.dumps(result, indent=1) + "\n")
     return result
+
+
+def _search_stalls(stalls: dict, loads, params, settings: bl.SweepSettings,
+                   runs: list[PolicyRun], n_seeds: int, log) -> dict:
+    """The stall loads, measured at the stall, of the lifting drives whose sweep speeds
+    stay positive (:func:`stall_load` flagged them extrapolated)."""
+    todo = {k for k, (_, ext) in stalls.items() if ext}
+    if not todo:
+        return {}
+    groups = []
+    names = [n for n in bl.BASELINES if n in todo]
+    if names:
+        groups.append(stall.baseline_group(params, settings, names, log=log))
+    for pr in runs:
+        if pr.name in todo:
+            groups.append(stall.policy_group(
+                pr.name, lambda x, pr=pr: float(rollout_policy(pr, x, n_seeds)["speeds"].mean())))
+    log(f"stall search above {max(loads):g} N: {', '.join(sorted(todo))}")
+    return stall.search(groups, float(max(loads)), max_load=resolve.LOAD_MAX, log=log)
 
 
 def _plot_load(loads, cfg: TrainConfig | None = None) -> float:
@@ -315,6 +357,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--quick-baselines", action="store_true",
                     help="tiny optimisation budget for the tuned/optimised baselines (tests)")
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--no-stall-search", action="store_true",
+                    help="extrapolate a stall load beyond the sweep from its two heaviest "
+                    "loads instead of measuring it there")
     a = ap.parse_args(argv)
     try:
         if not 1 <= a.seeds <= MAX_SEEDS:
@@ -343,7 +388,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                           or {"lift"}, key=["lift", "lower"].index)
         budget = bl.Budget.quick() if a.quick_baselines else None
         res = evaluate(runs, loads, dirs, a.seeds, out, budget=budget,
-                       plots=not a.no_plots)
+                       plots=not a.no_plots, stall_search=not a.no_stall_search)
     except (EvalError, TrainError, ConfigError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

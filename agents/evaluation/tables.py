@@ -47,9 +47,12 @@ COLUMNS = {
     "replay_spread_mm_s": "policy only: range of the candidate cycles' replay speeds "
                           "[mm/s]; the exported one replays nearest the policy's speed",
     "stall_load_n": "per drive and direction: load at which the lifting speed reaches 0 "
-                    "(linear interpolation over the sweep; extrapolated from the two "
-                    "heaviest loads when still lifting there); NaN when lowering",
-    "stall_extrapolated": "true when stall_load_n lies beyond the sweep",
+                    "(linear interpolation over the sweep; for a drive still lifting at "
+                    "the sweep's heaviest load, measured by a search above it, every 0.1 N "
+                    "near the stall: results.json stall_search); NaN when lowering",
+    "stall_extrapolated": "true when stall_load_n is a straight line's extrapolation from "
+                          "the two heaviest loads (--no-stall-search) or the drive still "
+                          "lifts at the heaviest load searched",
 }
 """Every column of results.csv and the rows of results.json, with its meaning."""
 
