@@ -40,8 +40,10 @@ def make_vec_env(cfg: TrainConfig, n_envs: int, seed: int | None, **overrides: A
 
     kw = resolve.env_kwargs(cfg, **overrides)
     task_keys = TASKS[resolve.env_config(cfg, **overrides).task].step_info_keys
-    keys = tuple(k for k in ("rod_speed_mps", "electrical_power_w", "reward_speed", "time_s")
-                 if k in task_keys)  # what the logs and the evaluation read, where given
+    wanted = ("rod_speed_mps", "electrical_power_w", "reward_speed", "time_s") + \
+        (("load_n",) if cfg.ppo.gamma_by_load is not None else ())
+    keys = tuple(k for k in wanted if k in task_keys)  # what the logs, the evaluation and
+    # the load discount read, where given
     venv = make_sb3_vec_env(n_envs, seed=seed, info_keys=keys, **kw)
     residual = residual_of(cfg)
     if residual is not None:  # the policy's actions correct a baseline controller
@@ -104,7 +106,13 @@ def ppo_hyperparameters(cfg: TrainConfig) -> dict:
     """The PPO arguments of the config that a loaded model takes over on --resume (all
     but the policy network and use_sde, which the saved weights fix)."""
     p = cfg.ppo
-    return dict(learning_rate=_schedule(p.lr_schedule, p.learning_rate), n_steps=p.n_steps,
+    buffer = None  # SB3's default
+    if p.gamma_by_load is not None:
+        from agents.rl.discount import LoadDiscountBuffer
+
+        buffer = LoadDiscountBuffer
+    return dict(rollout_buffer_class=buffer,
+                learning_rate=_schedule(p.lr_schedule, p.learning_rate), n_steps=p.n_steps,
                 batch_size=p.batch_size, n_epochs=p.n_epochs, gamma=p.gamma,
                 gae_lambda=p.gae_lambda, clip_range=_schedule(p.clip_schedule, p.clip_range),
                 ent_coef=p.ent_coef, vf_coef=p.vf_coef, max_grad_norm=p.max_grad_norm,

@@ -230,6 +230,10 @@ def make_callbacks(cfg: TrainConfig, run: Path, eval_env: Any, segment: str, tot
     cbs = [SpeedLogger(), bar]
     if cfg.ppo.policy_warmup > 0:
         cbs.append(PolicyWarmup(cfg.ppo.policy_warmup))
+    if cfg.ppo.gamma_by_load is not None:
+        from agents.rl.discount import LoadDiscount
+
+        cbs.append(LoadDiscount(cfg.ppo.gamma_by_load))
     step_calls = lambda t: max(1, t // cfg.n_envs)  # noqa: E731 - callbacks count vec steps
     if cfg.checkpoint_freq > 0:
         cbs.append(Checkpoint(step_calls(cfg.checkpoint_freq)))

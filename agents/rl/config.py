@@ -86,6 +86,12 @@ class PPOConfig:
     """Resample the gSDE noise every n steps (-1: once per rollout)."""
     normalize_advantage: bool = True
     """Normalise the advantages per minibatch."""
+    gamma_by_load: list[list[float]] | None = None
+    """A discount per transition from the env's load that step: [[load_n, gamma], ...]
+    pairs, loads in N strictly increasing, linear in between and constant beyond (e.g.
+    [[0.0, 0.99], [1.0, 0.98]]: the longer horizon at the light loads only); needs a task
+    whose step info reports ``load_n``. None: ``gamma`` for every transition (which
+    also sets VecNormalize's reward scaling either way). :mod:`agents.rl.discount`."""
     policy_warmup: int = 0
     """Timesteps at the start of training during which only the value network learns: the
     policy (its log std included) stays frozen, so the critic fits the initial policy
@@ -409,6 +415,13 @@ def _check_ranges(cfg: TrainConfig, where: str) -> None:
          "a finite number > 0")
     need("ppo.target_kl", p.target_kl is None or (finite(p.target_kl) and p.target_kl > 0),
          "null (no early stop) or a finite number > 0")
+    if p.gamma_by_load is not None:
+        from agents.rl.discount import check_table
+
+        try:
+            check_table(p.gamma_by_load)
+        except ValueError as e:
+            raise ConfigError(f"{where}: key {e}") from None
     need("ppo.policy_warmup", 0 <= p.policy_warmup <= cfg.total_timesteps,
          f"an integer in [0, total_timesteps = {cfg.total_timesteps}]")
     need("ppo.sde_sample_freq", p.sde_sample_freq >= -1,
