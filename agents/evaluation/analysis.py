@@ -363,10 +363,13 @@ def markdown(analysis: dict) -> str:
                 f"| {_f(r.get('mean_over_paper'))} | {_f(r.get('mean_over_optimised_range'))} |")
         lines.append("")
     if analysis["stall"]:
-        lines += ["| stall load, lifting [N] | value |", "|---|---|"]
+        lines += ["| stall load, lifting [N] | value | from |", "|---|---|---|"]
         for k, v in analysis["stall"].items():
-            lines.append(f"| {k} | {_f(v)} |")
-        lines.append("")
+            src = analysis.get("stall_source", {}).get(k, "")
+            lines.append(f"| {k} | {_f(v)} | {src} |")
+        lines += ["", "from: `sweep`, interpolated inside the evaluation sweep; `search`, "
+                  "measured above it (piezo-eval's stall search); `extrapolated`, a "
+                  "straight line through the sweep's two heaviest loads.", ""]
     lines += ["| target | measured | met |", "|---|---|---|"]
     for t in analysis["targets"]:
         m = t["measured"]
@@ -447,12 +450,15 @@ def analyse(out_dir: Path, loads=TARGET_LOADS, plots: bool = True) -> dict:
         raise FileNotFoundError(f"{path} does not exist: run piezo-eval first")
     result = json.loads(path.read_text())
     seeds = {d: seed_table(result, d) for d in result["directions"]}
-    stall = {}
+    stall, source = {}, {}
     if "lift" in result.get("summary", {}):
         for name, s in result["summary"]["lift"].items():
             stall[name] = s["stall_load_n"]
+            source[name] = s.get("stall_source") or (
+                "extrapolated" if s.get("stall_extrapolated") else "sweep")
     drives = describe_results(result, out_dir, loads)
-    analysis = {"seeds": seeds, "stall": stall, "targets": targets(result), "drives": drives}
+    analysis = {"seeds": seeds, "stall": stall, "stall_source": source,
+                "targets": targets(result), "drives": drives}
     figs = []
     if plots:
         for d, descs in drives.items():
