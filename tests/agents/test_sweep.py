@@ -160,6 +160,9 @@ BAD = [
     ({"grid": {"config": ["missing.yaml"]}}, "grid.config[0]"),
     ({"grid": {"seed": [0]}, "resources": {"cpu": 1}}, "'resources.cpu'"),
     ({"grid": {"seed": [0]}, "evaluate": {"loads": []}}, "'evaluate.loads'"),
+    ({"grid": {"seed": [0]}, "evaluate": {"stall": "yes"}}, "'evaluate.stall'"),
+    ({"grid": {"seed": [0]}, "evaluate": {"stall": True, "baselines": False}},
+     "'evaluate.stall'"),
     ({"grid": {"seed": [0]}, "search": {"space": {}}}, "'grid' and 'search'"),
     ({"search": {"space": {"ppo.learning_rate": {"type": "normal", "low": 0, "high": 1}}}},
      "search.space.ppo.learning_rate"),
@@ -216,3 +219,25 @@ def test_every_committed_sweep_file_loads(tmp_path):
         sw = load_sweep(f, out=tmp_path / f.stem)
         assert sw.trials or sw.search
     assert not ray.is_initialized()
+
+
+def test_trial_evaluation_with_the_stall_columns(trained_run, tmp_path):
+    """evaluate.stall: a lifting trial's row has its stall load and the tuned trapezoid's,
+    both as piezo-eval's stall search measures them (the same numbers as piezo-eval's
+    summary of the same run)."""
+    import shutil
+
+    from agents.evaluation.evaluate import main as eval_main
+    from agents.rl.sweep.merge import evaluate_run
+
+    run = tmp_path / "trial"
+    shutil.copytree(trained_run, run)
+    ev = {"loads": [0.0, 4.0], "seeds": 1, "model": "best", "baselines": True,
+          "budget": "quick", "stall": True}
+    cols = evaluate_run(run, ev, log=lambda *a: None)
+    assert eval_main([str(run), "--loads", "0,4", "--seeds", "1", "--out",
+                      str(tmp_path / "eval"), "--quick-baselines", "--no-plots"]) == 0
+    summ = json.loads((tmp_path / "eval" / "results.json").read_text())["summary"]["lift"]
+    assert cols["stall_tuned_n"] == pytest.approx(summ["tuned"]["stall_load_n"])
+    assert cols["stall_load_n"] == pytest.approx(summ["ppo"]["stall_load_n"])
+    assert cols["stall_tuned_n"] > 4.0  # the tuned trapezoid lifts at 4 N

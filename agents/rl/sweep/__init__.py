@@ -26,7 +26,7 @@ A sweep file::
     resources: {cpus: 1, gpus: 0}     # per trial
     max_concurrent: null              # trials at once (null: as many as fit)
     max_failures: 0                   # retries of a failed trial (it resumes its run)
-    evaluate: {loads: [0, 2, 4, 6], seeds: 1, model: best, baselines: true}
+    evaluate: {loads: [0, 2, 4, 6], seeds: 1, model: best, baselines: true, stall: false}
 
 Each trial is an ordinary training run (:func:`agents.rl.train.train`) in its own run
 directory ``<sweep dir>/<trial name>`` (config.yaml, checkpoints/, best/, eval/, logs/,
@@ -40,7 +40,9 @@ episodes), ``eval_reward`` (mean evaluation episode reward), their best values s
 With ``evaluate``, each trial's model (``best`` by default) runs one deterministic episode
 per load and seed at fixed loads (piezo-eval's rollout, domain randomisation off), and,
 with ``baselines: true``, the sweep compares those speeds with the best engineered
-open-loop drive at each load (:func:`agents.openloop.baselines.baseline_sweep`, cached).
+open-loop drive at each load (:func:`agents.openloop.baselines.baseline_sweep`, cached);
+with ``stall: true`` a lifting trial's table row also has its stall load and the tuned
+trapezoid's, both measured at the stall (piezo-eval's stall search).
 
 The finished sweep writes ``sweep.csv``, ``sweep.json`` (rows, column meanings, best
 trial) and ``sweep.png`` (the metric per trial; evaluation speed against timesteps).

@@ -50,6 +50,10 @@ COLUMNS = {
     "ratio_<L>": "evaluate with baselines: speed_<L>_mm_s / baseline_<L>_mm_s",
     "mean_speed_mm_s": "evaluate: mean of speed_<L>_mm_s over the loads [mm/s]",
     "mean_ratio": "evaluate with baselines: mean of ratio_<L> over the loads",
+    "stall_load_n": "evaluate with stall: true, lifting: the policy's stall load, measured "
+                    "at the stall by piezo-eval's stall search [N]",
+    "stall_tuned_n": "evaluate with stall: true, lifting: the tuned trapezoid's stall load "
+                     "measured in the same way [N]",
 }
 
 
@@ -90,8 +94,9 @@ def evaluate_run(run: Path, ev: dict, log: Callable[..., Any] = print) -> dict:
         budget = bl.Budget.quick() if ev["budget"] == "quick" else bl.Budget()
         log(f"{run.name}: evaluating {pr.model_path.name} against the baselines at loads "
             f"{loads}")
+        stall = bool(ev.get("stall")) and direction == "lift"
         res = evaluate([pr], loads, [direction], ev["seeds"], out, budget=budget,
-                       log=lambda *a: None, plots=False)
+                       log=lambda *a: None, plots=False, stall_search=stall)
         rows = [r for r in res["rows"] if r["direction"] == direction]
         ratios = []
         for x in loads:
@@ -108,6 +113,10 @@ def evaluate_run(run: Path, ev: dict, log: Callable[..., Any] = print) -> dict:
             ratios.append(cols[f"ratio_{k}"])
         cols["mean_ratio"] = float(np.nanmean(ratios)) if np.isfinite(ratios).any() \
             else float("nan")
+        if stall:  # measured at the stall (piezo-eval's stall search)
+            summ = res["summary"]["lift"]
+            cols["stall_load_n"] = summ[pr.name]["stall_load_n"]
+            cols["stall_tuned_n"] = summ["tuned"]["stall_load_n"]
     else:
         for x in loads:
             cols[f"speed_{x:g}_mm_s"] = float(rollout_policy(pr, x, ev["seeds"])

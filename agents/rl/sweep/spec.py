@@ -35,7 +35,7 @@ TOP_KEYS = ("base", "out", "set", "grid", "search", "resources", "max_concurrent
             "max_failures", "evaluate")
 
 RESOURCE_KEYS = ("cpus", "gpus")
-EVALUATE_KEYS = ("loads", "seeds", "model", "baselines", "budget")
+EVALUATE_KEYS = ("loads", "seeds", "model", "baselines", "budget", "stall")
 
 
 @dataclass
@@ -163,7 +163,7 @@ def _check_evaluate(ev: Any) -> dict | None:
         ev = {}
     _check_keys(ev, EVALUATE_KEYS, "evaluate")
     out = {"loads": [0.0, 2.0, 4.0, 6.0], "seeds": 1, "model": "best", "baselines": True,
-           "budget": "default"}
+           "budget": "default", "stall": False}
     out.update(ev)
     loads = out["loads"]
     if not isinstance(loads, list) or not loads or any(
@@ -182,6 +182,9 @@ def _check_evaluate(ev: Any) -> dict | None:
     if out["budget"] not in ("default", "quick"):
         raise SweepError(f"key 'evaluate.budget' must be default or quick, got "
                          f"{out['budget']!r}")
+    if not isinstance(out["stall"], bool) or (out["stall"] and not out["baselines"]):
+        raise SweepError(f"key 'evaluate.stall' must be true or false (true needs "
+                         f"baselines: true), got {out['stall']!r}")
     return out
 
 
