@@ -1,6 +1,7 @@
 # Full lowering run (`make reproduce` trains 3 seeds): PiezoLegs-v0 (channels), L0 drawn
 # in 0-7 N as 7 N x u**4 (load_skew 4: half the draws below 0.44 N) and observed, a
-# 12.5 us control period, 12 M steps (~9 min on one core at ~24 k steps/s).
+# 12.5 us control period, a discount per load (gamma_by_load: 0.99 at 0 N, linear down to
+# 0.98 at 1 N and above), 12 M steps (~8 min on one core at ~26 k steps/s).
 # The drive clock runs at 2500 Hz (32 control steps per cycle at the driver's cycle-frequency
 # cap, where the tuned trapezoid sits) and the observation is 'full' (leg tips and contact
 # forces). The policy's exported cycles replay open loop (results/), so the learned drive
@@ -17,7 +18,12 @@
 #   lowering at 0 N 0.977 / 0.978 / 0.990, lowest of 1-7 N 1.001 / 0.989 / 0.969. 4 is
 #   kept: more light loads buy the last percent at 0 N only by losing it at 5-7 N.
 # * Observing sqrt(L0) instead of L0 (load_feature: sqrt), seed 0: lowering 0.977 at 0 N
-#   and 0.972 at 7 N (these settings: 0.978 / 0.989): not kept.
+#   and 0.972 at 7 N (gamma 0.98: 0.978 / 0.989): not kept.
+# * gamma 0.98 alone (the earlier config), seeds 0 / 1 / 2: 0.978 at 0 N for each, 0.989 /
+#   0.977 / 0.993 at 7 N; gamma 0.99 alone: 0.996 at 0 N, 0.94-0.98 at 7 N. gamma_by_load
+#   gives each load its discount: seeds 0 / 1 / 2 at 0.988 / 0.990 / 0.989 at 0 N, 1.00 or
+#   above at 1-7 N (docs/sweeps.md, "After the sweeps"). ppo.gamma stays 0.98: it sets
+#   VecNormalize's return scale (0.99 there, seed 0: 0.980 at 0 N).
 env_id: PiezoLegs-v0
 # friction: slip, the paper's slip-velocity law, under which results/ were produced (the
 # default law is now 'stiction', which also holds the load at rest).
@@ -40,6 +46,7 @@ ppo:
   batch_size: 8192
   n_epochs: 5
   gamma: 0.98
+  gamma_by_load: [[0.0, 0.99], [1.0, 0.98]]
   gae_lambda: 0.95
   learning_rate: 3.0e-4
   lr_schedule: linear
