@@ -1,7 +1,7 @@
 # Full lifting run (`make reproduce` trains 3 seeds): PiezoLegs-v0 (channels), L0 drawn
-# in 0-7 N as 7 N x Beta(1/4, 1/2) (load_beta: draws at both ends, 48 % below 1 N and 15 %
-# above 6 N) and observed, a 12.5 us control period, gamma 0.99, 24 M steps (~16 min on
-# one core at ~25 k steps/s).
+# in 0-12 N as 12 N x Beta(1/4, 1/2) (load_beta: draws at both ends, 41 % below 1 N, 23 %
+# in 0-0.1 N, and 28 % above 7 N, up to where every drive stalls) and observed, a 12.5 us
+# control period, gamma 0.99, 32 M steps (~20 min on one core at ~26 k steps/s).
 # The drive clock runs at 2500 Hz (32 control steps per cycle at the driver's cycle-frequency
 # cap, where the tuned trapezoid sits) and the observation is 'full' (leg tips and contact
 # forces). The policy's exported cycles replay open loop (results/), so the learned drive
@@ -34,19 +34,25 @@ env_id: PiezoLegs-v0
 #   many light draws, three times the heavy ones. Seeds 0 / 1 / 2 at 0.998 or above at
 #   every load, stall loads 15.09 / 15.05 / 15.11 N (load_skew 3: 14.98 / 14.44 / 14.40).
 #   [0.25, 0.3] (28 % of the draws above 6 N), seed 0: stall 15.63 N but 0.989 at 0 N.
+# * Those stall loads were extrapolated from 6-7 N. Measured at the stall (piezo-eval's
+#   stall search), the tuned trapezoid stalls at 11.57 N and the three seeds of 0-7 N at
+#   11.72 / 11.67 / 11.11 N. Loads of 0-12 N (configs/sweeps/lift_load_range.yaml): every
+#   seed stalls at 12.6-12.9 N, 9-11 % above the trapezoid; with 24 M steps seed 1 dips to
+#   0.978 at 3 N, with 32 M (these settings) seed 2 to 0.988 at 0 N (the others 0.998 or
+#   above at every load).
 # friction: slip, the paper's slip-velocity law, under which results/ were produced (the
 # default law is now 'stiction', which also holds the load at rest).
 env:
   friction: slip
   direction: lift
-  load_range: [0.0, 7.0]
+  load_range: [0.0, 12.0]
   load_beta: [0.25, 0.5]
   control_period: 1.25e-5
   observe_load: true
   observe: full
   clock_frequency: 2500.0
 n_envs: 128
-total_timesteps: 24000000
+total_timesteps: 32000000
 seed: 0
 torch_threads: 1
 checkpoint_freq: 2000000

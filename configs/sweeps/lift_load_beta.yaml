@@ -9,15 +9,18 @@
 #   [0.25, 0.3]   21 % / 28 %
 #   [0.2, 0.35]   30 % / 21 %
 #
-# Result (results/sweeps/lift_load_beta/, ratio to the best engineered drive, stall load;
-# tuned trapezoid 15.15 N): [0.25, 0.5] 0.998-1.016 over 0-7 N, 15.09 N; [0.25, 0.3]
-# 0.989 at 0 N, 15.63 N; [0.2, 0.35] 0.993 at 7 N, 14.64 N. The first is shipped (configs/ppo_lift.yaml), its three seeds in
-# configs/sweeps/lift_seeds.yaml. The trials are the piezo-train runs of these settings
-# (the sweep took them as already trained, as --resume does).
+# Result (results/sweeps/lift_load_beta/, ratio to the best engineered drive, stall load
+# extrapolated from 6-7 N; tuned trapezoid 15.15 N): [0.25, 0.5] 0.998-1.016 over 0-7 N,
+# 15.09 N; [0.25, 0.3] 0.989 at 0 N, 15.63 N; [0.2, 0.35] 0.993 at 7 N, 14.64 N. Measured
+# at the stall (tuned 11.57 N): 11.72 / 11.99 / 11.57 N. The first shape is shipped
+# (configs/ppo_lift.yaml, now over 0-12 N: lift_load_range.yaml), its three seeds over
+# 0-7 N in lift_seeds_7N.yaml. The trials are the piezo-train runs of these settings (the
+# sweep took them as already trained, as --resume does).
 #
 #   piezo-sweep configs/sweeps/lift_load_beta.yaml
 base: ../ppo_lift.yaml
 out: runs/sweeps/lift_load_beta
+set: {env.load_range: [0.0, 7.0], total_timesteps: 24000000}  # (the config of the time)
 grid:
   env.load_beta: [[0.25, 0.5], [0.25, 0.3], [0.2, 0.35]]
 resources: {cpus: 1, gpus: 0}

@@ -1,7 +1,7 @@
 # The earlier lifting settings (configs/ppo_lift.yaml with load_skew 3 instead of its
 # load_beta: gamma 0.99, 24 M steps at 12.5 us over 0-7 N) over three training seeds: do
 # they hold beyond seed 0? 3 trials, two at a time on 2 cores (about 16 min each). The
-# shipped settings' seeds are in lift_seeds.yaml.
+# later 0-7 N settings' seeds are in lift_seeds_7N.yaml.
 #
 # How the settings were found (piezo-train runs with --set on the earlier gamma 0.98,
 # load_skew 4, 12 M-step config, seed 0, best model, ratio to the best engineered drive;
@@ -17,7 +17,8 @@
 #   piezo-sweep configs/sweeps/lift_seeds_skew3.yaml
 base: ../ppo_lift.yaml
 out: runs/sweeps/lift_seeds_skew3
-set: {env.load_skew: 3.0, env.load_beta: null}
+set: {env.load_skew: 3.0, env.load_beta: null, env.load_range: [0.0, 7.0],
+      total_timesteps: 24000000}
 grid:
   seed: [0, 1, 2]
 resources: {cpus: 1, gpus: 0}
