@@ -124,15 +124,13 @@ def parse_loads(text: str) -> list[float]:
 def stall_load(loads: Sequence[float], speeds: Sequence[float]) -> tuple[float, bool]:
     """First zero crossing of speed(load) by linear interpolation; beyond the sweep,
     linear extrapolation from the two heaviest loads (flag True)."""
+    s = stall.crossing(loads, speeds)
+    if s is not None:
+        return s, False
     x = np.asarray(loads, float)
     y = np.asarray(speeds, float)
     o = np.argsort(x)
     x, y = x[o], y[o]
-    if y[0] <= 0:
-        return float(x[0]), False
-    for i in range(1, len(x)):
-        if y[i] <= 0:
-            return float(x[i - 1] + y[i - 1] * (x[i] - x[i - 1]) / (y[i - 1] - y[i])), False
     if len(x) < 2 or y[-1] >= y[-2]:
         return float("inf"), True
     return float(x[-1] + y[-1] * (x[-1] - x[-2]) / (y[-2] - y[-1])), True
