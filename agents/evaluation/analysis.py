@@ -365,7 +365,7 @@ def markdown(analysis: dict) -> str:
     if analysis["stall"]:
         lines += ["| stall load, lifting [N] | value | from |", "|---|---|---|"]
         for k, v in analysis["stall"].items():
-            src = analysis.get("stall_source", {}).get(k, "")
+            src = analysis["stall_source"].get(k, "")
             lines.append(f"| {k} | {_f(v)} | {src} |")
         lines += ["", "from: `sweep`, interpolated inside the evaluation sweep; `search`, "
                   "measured above it (piezo-eval's stall search); `extrapolated`, a "
