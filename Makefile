@@ -68,7 +68,8 @@ reproduce: $(STAMP)
 
 # The learned closed-loop controllers: three training seeds each of configs/ppo_position.yaml
 # and configs/ppo_tracking.yaml, and their evaluation against the tuned PMD baselines and
-# the jog heuristic on the fixed held-out sets (docs/closedloop.md); the results (CSV,
+# the jog heuristic on the fixed held-out sets, 8 dithered replicas per case
+# (docs/closedloop.md); the results (CSV,
 # JSON, figures) go to results/closedloop/. About 75 min (the trainings run one after
 # another: ~5 min per position seed, ~20 min per tracking seed).
 # CL_TRAIN_ARGS adds piezo-train options to every training (a quick check:
@@ -92,7 +93,7 @@ reproduce-closedloop: $(STAMP)
 	    --out $(CL_RUNS)/tracking_seed$$s || exit 1; \
 	done
 	$(BIN)/piezo-eval $(foreach s,$(CL_SEEDS),$(CL_RUNS)/position_seed$(s)) \
-	  $(foreach s,$(CL_TRACK_SEEDS),$(CL_RUNS)/tracking_seed$(s)) --out $(CL_RESULTS)
+	  $(foreach s,$(CL_TRACK_SEEDS),$(CL_RUNS)/tracking_seed$(s)) --replicas 8 --out $(CL_RESULTS)
 
 # The speed ceiling of any open-loop drive under the driver limits (evidence on the targets):
 # the free-tip ceiling estimate and a direct optimisation of four independent channel

@@ -221,14 +221,20 @@ def _metric_keys(task_name: str) -> tuple[str, ...]:
 
 
 def run_cases(controller, env_id: str, cases: Sequence, *, env_kwargs: Mapping | None = None,
-              seed: int = 0, record: bool = False, env=None) -> EvalResult:
+              seed: int = 0, record: bool = False, env=None, dither=0.0,
+              dither_seed: int = 0) -> EvalResult:
     """Run every case for one episode as one sub-env of one vector env of ``env_id``
     (``env_kwargs`` go to ``gym.make_vec``; or pass a vector env of len(cases) sub-envs as
     ``env``) under ``controller`` and return the end-of-episode metrics per case; with
     ``record`` also the traces (true rod position, action, and the task's error or
     reference and speed estimate). Position rows also hold ``settled`` (a finite settle
     time and the final error within the tolerance) and ``in_band_last_quarter`` (the
-    fraction of the episode's last quarter spent within the tolerance)."""
+    fraction of the episode's last quarter spent within the tolerance).
+
+    ``dither`` (scalar or one value per case, in action units, [0, 0.1]) adds uniform noise
+    in +/- dither to every action, drawn from ``dither_seed``, then clips to the action
+    space; a case with dither 0 gets its actions unchanged, bit for bit
+    (:func:`agents.closedloop.replicas.run_replicas` uses it)."""
     import gymnasium as gym
 
     import piezo_env  # noqa: F401  (registers the ids)
@@ -236,6 +242,12 @@ def run_cases(controller, env_id: str, cases: Sequence, *, env_kwargs: Mapping |
     cases = list(cases)
     if not cases:
         raise ValueError("no cases to run")
+    amp = np.broadcast_to(np.asarray(dither, float), (len(cases),)).copy()
+    if not np.all(np.isfinite(amp) & (amp >= 0.0) & (amp <= 0.1)):
+        raise ValueError(f"dither = {dither!r} is invalid: it must be in [0, 0.1] action "
+                         "units (a scalar or one value per case)")
+    noisy = amp > 0.0
+    rng = np.random.default_rng(dither_seed)
     own = env is None
     if own:
         env = gym.make_vec(env_id, num_envs=len(cases), **dict(env_kwargs or {}))
@@ -260,6 +272,10 @@ def run_cases(controller, env_id: str, cases: Sequence, *, env_kwargs: Mapping |
         tr: dict[str, list] = {}
         for _ in range(steps):
             a = np.asarray(policy(obs), float).reshape(n, -1)
+            if noisy.any():
+                u = rng.uniform(-1.0, 1.0, a.shape) * amp[:, None]
+                space = env.single_action_space
+                a = np.where(noisy[:, None], np.clip(a + u, space.low, space.high), a)
             obs, _, term, trunc, info = env.step(a)
             if record:
                 rec = {"t": core.t.copy(), "position_m": core.state.rod_x.copy(),

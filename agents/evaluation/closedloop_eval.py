@@ -2,6 +2,7 @@
 
     piezo-eval RUN_DIR [RUN_DIR ...] [--out DIR] [--model best|final|latest]
                [--loads 0,2,4,6] [--direction lift|lower|both] [--no-plots]
+               [--replicas K] [--dither D]
 
 When the runs were trained on ``PiezoLegsPosition-v0`` (task ``position``) or
 ``PiezoLegsSpeed-v0`` (task ``tracking``), piezo-eval hands over to this module. Every
@@ -22,7 +23,11 @@ and 6 N (``--loads`` replaces the loads, ``--direction`` keeps one direction). T
 set: profiles A and B under the same loads, the load stepping to 6 N - L at 60 % of the
 episode (to 0 N above 6 N). The baselines run on the env of the task's first run (its env
 keywords, load and randomisation aside), so a run's encoder noise or latency applies to
-them too. ``--seeds`` does not apply (each case is one deterministic episode).
+them too. ``--seeds`` does not apply (each case is one deterministic episode); instead
+``--replicas K`` runs every case K times, replica 0 as it is and replicas 1 .. K-1 with
+every action dithered by +/- ``--dither`` (default 1e-6 action units;
+:mod:`agents.closedloop.replicas`), and pools the summaries over the replicas: under
+stick-slip one deterministic episode per case is one draw of what a controller does there.
 
 Writes to ``--out``: ``results.csv`` (one row per controller and case, the columns of
 :data:`COLUMNS`), ``results.json`` (the rows, the column meanings, the summary per
@@ -54,9 +59,9 @@ from agents.closedloop.evaluate import (
     TRACKING_METRICS,
     TrackCase,
     move_cases,
-    run_cases,
     summarize,
 )
+from agents.closedloop.replicas import DEFAULT_DITHER, check_replicas, run_replicas
 from agents.evaluation.policy import EvalError, PolicyRun
 from agents.evaluation.tables import json_value
 from agents.rl import resolve
@@ -95,6 +100,8 @@ COLUMNS = {
     "label": "readable controller name",
     "task": "'position' or 'tracking'",
     "case": "the held-out case, e.g. 'lift 200 um, 6 N' or 'A, 2 N'",
+    "replica": "0: the controller's own actions; 1 .. K-1 (--replicas K): every action "
+               "dithered uniformly by +/- the dither",
     "direction": "position: 'lift' (a positive move, the weight goes up) or 'lower'",
     "move_m": "position: the target displacement d [m] (> 0 lifts)",
     "load_n": "hanging weight at the start [N]",
@@ -117,10 +124,10 @@ COLUMNS = {
 }
 """Every column of results.csv and the rows of results.json, with its meaning."""
 
-_POSITION_COLUMNS = ("controller", "label", "task", "case", "direction", "move_m", "load_n",
-                     *POSITION_METRICS, "settled", "in_band_last_quarter", "terminated")
-_TRACKING_COLUMNS = ("controller", "label", "task", "case", "profile", "load_n", "load_to_n",
-                     *TRACKING_METRICS, "terminated")
+_POSITION_COLUMNS = ("controller", "label", "task", "case", "replica", "direction", "move_m",
+                     "load_n", *POSITION_METRICS, "settled", "in_band_last_quarter", "terminated")
+_TRACKING_COLUMNS = ("controller", "label", "task", "case", "replica", "profile", "load_n",
+                     "load_to_n", *TRACKING_METRICS, "terminated")
 
 
 # --------------------------------------------------------------------------- runs
@@ -312,7 +319,10 @@ def format_summary(result: dict) -> str:
     for task, t in result["tasks"].items():
         s = {k: {kk: (math.nan if vv is None else vv) for kk, vv in v.items()}
              for k, v in t["summary"].items()}
-        lines.append(f"{task}: {t['env_id']}, {t['cases']} held-out cases")
+        reps = t.get("replicas", 1)
+        lines.append(f"{task}: {t['env_id']}, {t['cases']} held-out cases"
+                     + (f" x {reps} replicas (dither +/- {t['dither']:g}; summaries pooled)"
+                        if reps > 1 else ""))
         if task == "position":
             lines += ["| controller | settled | median settle [ms] (settled) | median settle "
                       "[ms] (all) | worst final error [nm] | worst overshoot [nm] | "
@@ -430,8 +440,8 @@ def _plain(x):
 
 
 def _evaluate_task(task: str, runs: list[PolicyRun], policies: dict, loads, directions,
-                   plots: bool, out: Path, log: Callable[..., Any]
-                   ) -> tuple[list[dict], dict, list[Path]]:
+                   plots: bool, out: Path, log: Callable[..., Any], replicas: int = 1,
+                   dither: float = DEFAULT_DITHER) -> tuple[list[dict], dict, list[Path]]:
     from agents.closedloop.tuning import baseline
 
     env_id = runs[0].cfg.env_id
@@ -444,20 +454,21 @@ def _evaluate_task(task: str, runs: list[PolicyRun], policies: dict, loads, dire
     labels: dict[str, str] = {}
     t0 = time.time()
     for b, label in BASELINE_LABELS[task].items():
-        results[b] = run_cases(baseline(task, b), env_id, cases, env_kwargs=base_kw,
-                               record=record)
+        results[b] = run_replicas(baseline(task, b), env_id, cases, replicas, dither,
+                                  env_kwargs=base_kw, record=record)
         labels[b] = label
-    log(f"{task}: baselines {', '.join(BASELINE_LABELS[task])} on {len(cases)} cases "
+    reps = f" x {replicas} replicas" if replicas > 1 else ""
+    log(f"{task}: baselines {', '.join(BASELINE_LABELS[task])} on {len(cases)} cases{reps} "
         f"({time.time() - t0:.0f} s)")
     learned = []
     for pr in runs:
         t0 = time.time()
         kw = _env_kwargs(pr)
-        results[pr.name] = run_cases(policies[pr.name], pr.cfg.env_id, cases,
-                                     env_kwargs=kw, record=record)
+        results[pr.name] = run_replicas(policies[pr.name], pr.cfg.env_id, cases, replicas,
+                                        dither, env_kwargs=kw, record=record)
         labels[pr.name] = f"PPO ({pr.run.name})"
         learned.append(pr.name)
-        log(f"{task}: {pr.name} ({pr.model_path}) on {len(cases)} cases "
+        log(f"{task}: {pr.name} ({pr.model_path}) on {len(cases)} cases{reps} "
             f"({time.time() - t0:.0f} s)")
     rows = [_row(name, labels[name], task, r) for name, res in results.items()
             for r in res.rows]
@@ -480,6 +491,7 @@ def _evaluate_task(task: str, runs: list[PolicyRun], policies: dict, loads, dire
         if plots else []
     info = {
         "env_id": env_id, "cases": len(cases), "case_labels": [c.label for c in cases],
+        "replicas": replicas, "dither": dither if replicas > 1 else 0.0,
         "controllers": labels, "learned": learned, "baselines": baselines,
         "baseline_env_kwargs": {k: v for k, v in base_kw.items()},
         "tolerance_m": tol,
@@ -491,13 +503,20 @@ def _evaluate_task(task: str, runs: list[PolicyRun], policies: dict, loads, dire
 
 def evaluate(runs: list[PolicyRun], out: Path, loads: Sequence[float] | None = None,
              directions: Sequence[str] | None = None, plots: bool = True,
-             log: Callable[..., Any] = print) -> dict:
+             log: Callable[..., Any] = print, replicas: int = 1,
+             dither: float = DEFAULT_DITHER) -> dict:
     """Evaluate closed-loop runs (position and/or tracking) and the baselines of their
-    tasks on the held-out sets; write results.csv, results.json and the figures to
-    ``out``; return the results.json content."""
+    tasks on the held-out sets, each case ``replicas`` times (replica 0 undithered, the
+    others with actions dithered by +/- ``dither``); write results.csv, results.json and
+    the figures (replica 0) to ``out``; return the results.json content."""
     t0 = time.time()
     if not runs:
         raise EvalError("no closed-loop run to evaluate")
+    try:
+        replicas, dither = check_replicas(replicas, dither)
+    except ValueError as e:
+        raise EvalError(str(e).replace("replicas =", "--replicas").replace(
+            "dither =", "--dither")) from None
     is_closed_loop(runs)
     directions = tuple(directions or ("lift", "lower"))
     bad = [d for d in directions if d not in ("lift", "lower")]
@@ -520,7 +539,7 @@ def evaluate(runs: list[PolicyRun], out: Path, loads: Sequence[float] | None = N
         if not rs:
             continue
         r, info, figs = _evaluate_task(task, rs, policies, loads, directions, plots, out,
-                                       log)
+                                       log, replicas, dither)
         rows += r
         tasks[task] = info
         figures += figs

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.closedloop.replicas import DEFAULT_DITHER
 from agents.evaluation import closedloop_eval, export, stall
 from agents.evaluation.policy import (
     EvalError,
@@ -355,6 +356,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--quick-baselines", action="store_true",
                     help="tiny optimisation budget for the tuned/optimised baselines (tests)")
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--replicas", type=int, default=1,
+                    help="closed-loop runs: run every held-out case K times, replicas 1.. "
+                    "K-1 with actions dithered by +/- --dither, and pool the summaries "
+                    "(default 1)")
+    ap.add_argument("--dither", type=float, default=DEFAULT_DITHER,
+                    help="closed-loop runs: half-width of the replicas' uniform action dither "
+                    f"(action units, (0, 0.1], default {DEFAULT_DITHER:g})")
     ap.add_argument("--no-stall-search", action="store_true",
                     help="extrapolate a stall load beyond the sweep from its two heaviest "
                     "loads instead of measuring it there")
@@ -371,9 +379,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         if closedloop_eval.is_closed_loop(runs):  # position / tracking: the held-out sets
             dirs = ["lift", "lower"] if a.direction in (None, "both") else [a.direction]
             res = closedloop_eval.evaluate(runs, out, loads=loads, directions=dirs,
-                                           plots=not a.no_plots)
+                                           plots=not a.no_plots, replicas=a.replicas,
+                                           dither=a.dither)
             print(closedloop_eval.report(res, out))
             return 0
+        if a.replicas != 1:
+            raise EvalError(f"--replicas {a.replicas}: replicas apply to closed-loop runs "
+                            "(PiezoLegsPosition-v0, PiezoLegsSpeed-v0); the top-speed "
+                            "evaluation has --seeds")
         loads = loads if loads is not None else parse_loads("0:7:8")
         for pr in runs:
             pr.model = load_model(pr.model_path, device="cpu")

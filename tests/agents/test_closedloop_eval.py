@@ -195,3 +195,42 @@ def test_learned_actions_do_not_depend_on_the_batch(position_run):
     batch = act(obs)
     alone = np.concatenate([act(obs[i:i + 1]) for i in range(32)])
     np.testing.assert_array_equal(batch, alone)
+
+
+@needs_training
+def test_eval_replicas_pool_dithered_runs(position_run, tmp_path, capsys):
+    """--replicas 2: every case twice (replica 0 and one dithered copy), the rows tagged
+    with their replica and replica 0 the same as an evaluation without replicas."""
+    one, two = tmp_path / "one", tmp_path / "two"
+    common = [str(position_run), "--loads", "4", "--direction", "lift", "--no-plots"]
+    assert eval_main([*common, "--out", str(one)]) == 0
+    assert eval_main([*common, "--out", str(two), "--replicas", "2", "--dither",
+                      "1e-4"]) == 0
+    assert "x 2 replicas" in capsys.readouterr().out
+    r1 = json.loads((one / "results.json").read_text())
+    r2 = json.loads((two / "results.json").read_text())
+    assert r2["tasks"]["position"]["replicas"] == 2
+    assert len(r2["rows"]) == 2 * len(r1["rows"])
+    rep0 = [r for r in r2["rows"] if r["replica"] == 0]
+    assert [r["replica"] for r in r1["rows"]] == [0] * len(r1["rows"])
+    assert rep0 == r1["rows"]
+    assert {r["replica"] for r in csv.DictReader((two / "results.csv").open())} == {"0", "1"}
+
+
+@needs_training
+@pytest.mark.parametrize("args, name", [(["--replicas", "0"], "--replicas"),
+                                        (["--replicas", "65"], "--replicas"),
+                                        (["--replicas", "2", "--dither", "0"], "--dither"),
+                                        (["--replicas", "2", "--dither", "0.5"], "--dither")])
+def test_eval_bad_replicas(position_run, tmp_path, capsys, args, name):
+    out = tmp_path / "eval"
+    assert eval_main([str(position_run), "--out", str(out), *args]) == 2
+    assert name in _err(capsys)
+    assert not out.exists()
+
+
+def test_eval_replicas_refused_for_the_speed_task(trained_run, tmp_path, capsys):
+    out = tmp_path / "eval"
+    assert eval_main([str(trained_run), "--out", str(out), "--replicas", "2"]) == 2
+    assert "--replicas" in _err(capsys)
+    assert not out.exists()
