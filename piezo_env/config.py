@@ -129,6 +129,13 @@ class PiezoLegsConfig:
     Beta(1 / s, 1)). With both below 1 the draws gather at both ends of the range, e.g.
     (0.25, 0.5): 26 % of the draws in the lowest 1/70 of the range (s = 3: 24 %) and 15 %
     in its top seventh (s = 3: 5 %). Needs ``load_skew`` = 1."""
+    load_tail: tuple | None = None
+    """(share, start [N]) of a uniform tail of the L0 draw: a ``share`` in (0, 1) of the
+    draws is uniform on [start, high], the rest follows the shape (``load_skew`` or
+    ``load_beta``) over [low, start] instead of [low, high]; low < start < high. It adds
+    loads up to the stall without thinning the shape's light and middle loads as a wider
+    range does (a U-shaped Beta over [0, 12 N] piles its heavy draws near 12 N, where no
+    drive lifts). None: no tail."""
     direction: Literal["lift", "lower"] = "lift"
     """Task direction: 'lift' (move the weight up, +x) or 'lower' (move it down)."""
     voltage_min: float = 0.0
@@ -251,6 +258,20 @@ class PiezoLegsConfig:
                 raise ValueError(f"load_beta = {lb!r} replaces load_skew: load_skew must be 1, "
                                  f"got {self.load_skew!r}")
             object.__setattr__(self, "load_beta", ab)
+        if self.load_tail is not None:
+            lt = self.load_tail
+            if not isinstance(lt, (tuple, list)) or len(lt) != 2:
+                raise ValueError(f"load_tail = {lt!r} is invalid: it must be None or a pair "
+                                 "(share in (0, 1), start [N] inside load_range)")
+            share = _number("load_tail[0]", lt[0], 0.0, 1.0)
+            start = _number("load_tail[1]", lt[1], 0.0, LOAD_MAX, "N")
+            if not 0.0 < share < 1.0:
+                raise ValueError(f"load_tail[0] = {share!r} is invalid: the tail's share must "
+                                 "be in (0, 1)")
+            if not lo < start < hi:
+                raise ValueError(f"load_tail[1] = {start!r} N is invalid: the tail's start "
+                                 f"must lie inside load_range, in ({lo:g}, {hi:g}) N")
+            object.__setattr__(self, "load_tail", (share, start))
         _choice("direction", self.direction, ("lift", "lower"))
         vmin = _number("voltage_min", self.voltage_min, -100.0, 100.0, "V")
         vmax = _number("voltage_max", self.voltage_max, -100.0, 100.0, "V")

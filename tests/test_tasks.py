@@ -121,6 +121,41 @@ def test_load_beta_shapes_the_load_draw():
         PiezoLegsConfig(load_beta=(0.5, 0.5), load_skew=3.0)
 
 
+def test_load_tail_adds_a_uniform_tail_to_the_shape():
+    """load_tail (share, start) over load_range (0, 12) with Beta(1/4, 1/2): the draw is the
+    mixture share x U(start, 12) + (1 - share) x start x Beta. Against its CDF: the fraction
+    of 8000 draws above start is the share (binomial, 6 sigma = 0.024 at 0.15), those above
+    start are uniform (KS p > 1e-3), those below it, over start, are the Beta (KS p >
+    1e-3). A bad share or start names the field and its range."""
+    from scipy import stats
+
+    from piezo_env.config import PiezoLegsConfig
+    share, start = 0.15, 7.0
+    task = SpeedTask(PiezoLegsConfig(load_range=(0.0, 12.0), load_beta=(0.25, 0.5),
+                                     load_tail=[share, start]))
+    assert task.config.load_tail == (share, start)
+    rng = np.random.default_rng(7)
+    x = np.array([task.reset_load(rng) for _ in range(8000)])
+    assert x.min() >= 0.0 and x.max() <= 12.0
+    tail = x >= start
+    assert abs(tail.mean() - share) < 0.024
+    assert stats.kstest(x[tail], stats.uniform(start, 12.0 - start).cdf).pvalue > 1e-3
+    assert stats.kstest(x[~tail] / start, stats.beta(0.25, 0.5).cdf).pvalue > 1e-3
+    skew = SpeedTask(PiezoLegsConfig(load_range=(1.0, 5.0), load_skew=2.0,
+                                     load_tail=(0.5, 3.0)))
+    y = np.array([skew.reset_load(np.random.default_rng(i)) for i in range(4000)])
+    # below the start: 1 + 2 u**2, so a quarter of those fall below 1 + 2 / 16
+    low = y[y < 3.0]
+    assert abs(np.mean(low < 1.0 + 2.0 / 16) - 0.25) < 6 * np.sqrt(0.25 * 0.75 / low.size)
+    for bad, field in (((0.0, 7.0), r"load_tail\[0\] = 0.0 is invalid.*\(0, 1\)"),
+                       ((1.0, 7.0), r"load_tail\[0\] = 1.0 is invalid.*\(0, 1\)"),
+                       ((0.2, 12.0), r"load_tail\[1\] = 12.0 N is invalid.*\(0, 12\) N"),
+                       ((0.2, 0.0), r"load_tail\[1\] = 0.0 N is invalid"),
+                       ((0.2,), "load_tail = ")):
+        with pytest.raises(ValueError, match=field):
+            PiezoLegsConfig(load_range=(0.0, 12.0), load_tail=bad)
+
+
 @pytest.mark.parametrize("env_id", ["PiezoLegs-v0", "PiezoLegsPosition-v0", "PiezoLegsSpeed-v0"])
 def test_sqrt_load_feature(env_id):
     """load_feature='sqrt' observes sqrt(L0) (closed form) in the last entry of every task;

@@ -191,14 +191,20 @@ class Task(ABC):
     def draw_load(self, rng: np.random.Generator) -> float:
         """One hanging weight [N] from ``load_range``: ``low + (high - low) * u**load_skew``
         with ``u`` uniform on [0, 1) (``load_skew = 1``: uniform), or ``low + (high - low)
-        * X`` with X ~ Beta(``load_beta``)."""
+        * X`` with X ~ Beta(``load_beta``). With ``load_tail = (share, start)`` a draw is
+        uniform on [start, high] with probability ``share``, else the shape's draw over
+        [low, start]."""
         c = self.config
+        lo, hi = c.load_range
+        if c.load_tail is not None:
+            share, start = c.load_tail
+            if rng.random() < share:
+                return rng.uniform(start, hi)
+            hi = start
         if c.load_beta is not None:
-            lo, hi = c.load_range
             return lo + (hi - lo) * rng.beta(*c.load_beta)
         if c.load_skew == 1.0:
-            return rng.uniform(*c.load_range)
-        lo, hi = c.load_range
+            return rng.uniform(lo, hi)
         return lo + (hi - lo) * rng.random() ** c.load_skew
 
     def draw(self, rng: np.random.Generator) -> dict[str, float]:
