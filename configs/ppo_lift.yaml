@@ -1,7 +1,8 @@
 # Full lifting run (`make reproduce` trains 3 seeds): PiezoLegs-v0 (channels), L0 drawn
-# in 0-12 N as 12 N x Beta(1/4, 1/2) (load_beta: draws at both ends, 41 % below 1 N, 23 %
-# in 0-0.1 N, and 28 % above 7 N, up to where every drive stalls) and observed, a 12.5 us
-# control period, gamma 0.99, 32 M steps (~20 min on one core at ~26 k steps/s).
+# in 0-12 N and observed: 80 % of the draws as 7 N x Beta(1/4, 1/2) (load_beta: both ends
+# of 0-7 N, 21 % below 0.1 N, 42 % in 1-7 N) and 20 % uniform in 7-12 N (load_tail: up to
+# where every drive stalls), a 12.5 us control period, gamma 0.99, 32 M steps (~20 min on
+# one core at ~26 k steps/s).
 # The drive clock runs at 2500 Hz (32 control steps per cycle at the driver's cycle-frequency
 # cap, where the tuned trapezoid sits) and the observation is 'full' (leg tips and contact
 # forces). The policy's exported cycles replay open loop (results/), so the learned drive
@@ -38,8 +39,14 @@ env_id: PiezoLegs-v0
 #   stall search), the tuned trapezoid stalls at 11.57 N and the three seeds of 0-7 N at
 #   11.72 / 11.67 / 11.11 N. Loads of 0-12 N (configs/sweeps/lift_load_range.yaml): every
 #   seed stalls at 12.6-12.9 N, 9-11 % above the trapezoid; with 24 M steps seed 1 dips to
-#   0.978 at 3 N, with 32 M (these settings) seed 2 to 0.988 at 0 N (the others 0.998 or
-#   above at every load).
+#   0.978 at 3 N, with 32 M seed 2 to 0.988 at 0 N (the others 0.998 or above at every
+#   load).
+# * The Beta over 0-12 N thins the middle (31 % of the draws in 1-7 N against 52 % over
+#   0-7 N) and piles its heavy draws near 12 N, where nothing lifts (11 % in 11-12 N). The
+#   0-7 N draw with a uniform 7-12 N tail of 20 % (load_tail [0.2, 7.0]; these settings,
+#   configs/sweeps/lift_load_tail.yaml): seeds 0 / 1 / 2 at 0.998 or above at every load
+#   (lowest 0.998, at 0 N, for each), stall loads 12.73 / 12.54 / 12.47 N (tuned trapezoid
+#   11.57 N).
 # friction: slip, the paper's slip-velocity law, under which results/ were produced (the
 # default law is now 'stiction', which also holds the load at rest).
 env:
@@ -47,6 +54,7 @@ env:
   direction: lift
   load_range: [0.0, 12.0]
   load_beta: [0.25, 0.5]
+  load_tail: [0.2, 7.0]
   control_period: 1.25e-5
   observe_load: true
   observe: full

@@ -24,6 +24,11 @@
 #   gives each load its discount: seeds 0 / 1 / 2 at 0.988 / 0.990 / 0.989 at 0 N, 1.00 or
 #   above at 1-7 N (docs/sweeps.md, "After the sweeps"). ppo.gamma stays 0.98: it sets
 #   VecNormalize's return scale (0.99 there, seed 0: 0.980 at 0 N).
+# * Other tables (docs/sweeps.md, "Lowering: where the discount changes"): 0.99 up to 2-3 N
+#   gives 0.996-0.998 at 0 N but loses 4-7 % at 6-7 N; 0.99 up to 1 N, 0.98 from 2 N, 24 M
+#   steps holds 0.996 or above at 1-7 N for every seed, but every seed ends at 0.9897 at
+#   0 N. At 0 N the policies play one of two cycles, 0.9897 x or 0.9965-0.998 x the tuned
+#   trapezoid, one slew step apart on the lower stacks' channels.
 env_id: PiezoLegs-v0
 # friction: slip, the paper's slip-velocity law, under which results/ were produced (the
 # default law is now 'stiction', which also holds the load at rest).

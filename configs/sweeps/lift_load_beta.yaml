@@ -20,7 +20,8 @@
 #   piezo-sweep configs/sweeps/lift_load_beta.yaml
 base: ../ppo_lift.yaml
 out: runs/sweeps/lift_load_beta
-set: {env.load_range: [0.0, 7.0], total_timesteps: 24000000}  # (the config of the time)
+set: {env.load_range: [0.0, 7.0], env.load_tail: null,  # (the config of the time)
+      total_timesteps: 24000000}
 grid:
   env.load_beta: [[0.25, 0.5], [0.25, 0.3], [0.2, 0.35]]
 resources: {cpus: 1, gpus: 0}

@@ -23,7 +23,7 @@
 #   piezo-sweep configs/sweeps/lift_load_range.yaml
 base: ../ppo_lift.yaml
 out: runs/sweeps/lift_load_range
-set: {env.load_range: [0.0, 12.0]}
+set: {env.load_range: [0.0, 12.0], env.load_tail: null}  # (the config of the time)
 grid:
   total_timesteps: [24000000, 32000000]
   seed: [0, 1, 2]

@@ -21,6 +21,7 @@ set:  # (pinned to the lifting config of the time: gamma 0.98, 8 M steps; its 25
       # is in the grid)
   env.load_range: [0.0, 0.0]
   env.load_beta: null
+  env.load_tail: null
   ppo.gamma: 0.98
   total_timesteps: 8000000
 grid:

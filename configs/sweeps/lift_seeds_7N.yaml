@@ -2,8 +2,8 @@
 # gamma 0.99, loads drawn as 7 N x Beta(1/4, 1/2) at 12.5 us) over three training seeds.
 # 3 trials, two at a time on 2 cores (about 17 min each). The load draw was chosen in
 # lift_load_beta.yaml; the earlier load_skew 3 settings' seeds are in
-# lift_seeds_skew3.yaml; the shipped settings' (loads 0-12 N, 32 M steps) in
-# lift_seeds.yaml.
+# lift_seeds_skew3.yaml; the 0-12 N settings (32 M steps) in
+# lift_load_range.yaml, the shipped ones in lift_load_tail.yaml.
 #
 # Result (results/sweeps/lift_seeds_7N/; the three trials were the runs behind results/
 # until the load range grew to 12 N): every seed at 0.998 or above at every load;
@@ -14,7 +14,8 @@
 #   piezo-sweep configs/sweeps/lift_seeds_7N.yaml
 base: ../ppo_lift.yaml
 out: runs/sweeps/lift_seeds_7N
-set: {env.load_range: [0.0, 7.0], total_timesteps: 24000000}  # (the config of the time)
+set: {env.load_range: [0.0, 7.0], env.load_tail: null,  # (the config of the time)
+      total_timesteps: 24000000}
 grid:
   seed: [0, 1, 2]
 resources: {cpus: 1, gpus: 0}

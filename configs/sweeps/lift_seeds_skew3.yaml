@@ -17,7 +17,7 @@
 #   piezo-sweep configs/sweeps/lift_seeds_skew3.yaml
 base: ../ppo_lift.yaml
 out: runs/sweeps/lift_seeds_skew3
-set: {env.load_skew: 3.0, env.load_beta: null, env.load_range: [0.0, 7.0],
+set: {env.load_skew: 3.0, env.load_beta: null, env.load_tail: null, env.load_range: [0.0, 7.0],
       total_timesteps: 24000000}
 grid:
   seed: [0, 1, 2]

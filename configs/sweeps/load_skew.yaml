@@ -23,6 +23,7 @@ set:  # (pinned to the configs of the time: gamma 0.98, power-law draws, 12 M st
   env.control_period: 1.25e-5
   env.load_range: [0.0, 7.0]
   env.load_beta: null
+  env.load_tail: null
   ppo.gamma: 0.98
   total_timesteps: 12000000
 grid:
