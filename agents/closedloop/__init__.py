@@ -21,13 +21,12 @@ from .evaluate import (
     format_rows,
     held_out_cases,
     move_cases,
-    plot_speed_tracking,
-    plot_step_response,
     run_cases,
     summarize,
     track_cases,
 )
 from .heuristics import FINE, JOG, STOP, JogMicrostep
+from .plots import plot_speed_tracking, plot_step_response
 from .pmd import (
     MAX_RATE,
     MICROSTEP_LENGTH,

@@ -1,5 +1,5 @@
 """Batched evaluation of closed-loop controllers and learned policies on the position and
-tracking tasks, and the figures that compare them.
+tracking tasks (the figures that compare them are in :mod:`agents.closedloop.plots`).
 
 A *case* fixes what the task would draw: :class:`MoveCase` (target displacement and
 hanging weight) for ``PiezoLegsPosition-v0``, :class:`TrackCase` (the reference's segment
@@ -46,8 +46,6 @@ __all__ = [
     "evaluate_controller",
     "summarize",
     "format_rows",
-    "plot_step_response",
-    "plot_speed_tracking",
 ]
 
 HELD_OUT_MOVES = (1e-6, 10e-6, 100e-6, 200e-6)
@@ -378,81 +376,3 @@ def format_rows(rows: Sequence[dict]) -> str:
                 f"| {r['case']} | {r['rms_error_after_change_mps'] * 1e3:.3f} | "
                 f"{r['velocity_ripple_mps'] * 1e3:.3f} | {r['electrical_energy_j'] * 1e3:.2f} |")
     return "\n".join(lines)
-
-
-def _case_index(result: EvalResult, case) -> int:
-    if isinstance(case, (int, np.integer)):
-        return int(case)
-    return result.cases.index(case)
-
-
-def plot_step_response(results: Mapping[str, EvalResult], case=0, tolerance: float = 1e-8,
-                       path=None):
-    """Step response of one case under each controller (label -> result of
-    :func:`run_cases` with ``record=True``, e.g. baseline and learned): rod position
-    against time and log10 |error| against time, every controller on the same axes."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    fig, (ax_x, ax_e) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    target = None
-    for label, res in results.items():
-        if "position_m" not in res.trace:
-            raise ValueError(f"{label}: run the cases with record=True")
-        i = _case_index(res, case)
-        c = res.cases[i]
-        t = res.trace["t"] * 1e3
-        x = res.trace["position_m"][:, i]
-        err = c.move - x
-        target = c.move
-        ax_x.plot(t, x * 1e6, label=label)
-        with np.errstate(divide="ignore"):
-            ax_e.plot(t, np.log10(np.abs(err)), label=label)
-    if target is not None:
-        ax_x.axhline(target * 1e6, color="k", lw=0.8, ls="--", label="target")
-        ax_x.set_title(res.cases[_case_index(res, case)].label)
-    ax_e.axhline(math.log10(tolerance), color="k", lw=0.8, ls=":", label="tolerance")
-    ax_x.set_ylabel("rod position [um]")
-    ax_e.set_ylabel("log10 |error| [m]")
-    ax_e.set_xlabel("time [ms]")
-    ax_x.legend(fontsize=8)
-    ax_e.legend(fontsize=8)
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig
-
-
-def plot_speed_tracking(results: Mapping[str, EvalResult], case=0, path=None):
-    """Speed tracking of one case: the reference and each controller's speed estimate
-    (label -> result recorded with ``record=True``), with the hanging weight below."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    fig, (ax_v, ax_l) = plt.subplots(2, 1, figsize=(7, 5), sharex=True,
-                                     gridspec_kw={"height_ratios": (3, 1)})
-    ref_drawn = False
-    for label, res in results.items():
-        if "reference_mps" not in res.trace:
-            raise ValueError(f"{label}: run tracking cases with record=True")
-        i = _case_index(res, case)
-        t = res.trace["t"] * 1e3
-        if not ref_drawn:
-            ax_v.plot(t, res.trace["reference_mps"][:, i] * 1e3, "k--", lw=1, label="reference")
-            ax_l.plot(t, res.trace["load_n"][:, i], "k", lw=1)
-            ax_v.set_title(res.cases[i].label)
-            ref_drawn = True
-        ax_v.plot(t, res.trace["speed_estimate_mps"][:, i] * 1e3, label=label)
-    ax_v.set_ylabel("speed [mm/s]")
-    ax_l.set_ylabel("load [N]")
-    ax_l.set_xlabel("time [ms]")
-    ax_v.legend(fontsize=8)
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig
-

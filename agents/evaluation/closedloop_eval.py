@@ -393,7 +393,7 @@ def _figures(out: Path, task: str, results: dict, tolerance: float | None) -> li
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from agents.closedloop.evaluate import plot_speed_tracking, plot_step_response
+    from agents.closedloop.plots import plot_speed_tracking, plot_step_response
 
     first = next(iter(results.values()))
     paths = []
