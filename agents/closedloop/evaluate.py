@@ -259,6 +259,8 @@ def run_cases(controller, env_id: str, cases: Sequence, *, env_kwargs: Mapping |
         if isinstance(controller, _Batched):
             controller.bind(env)  # names, period, rate map; every env's state reset
         policy = as_policy(controller)
+        dithered = bool(noisy.any())
+        a_low, a_high = env.single_action_space.low, env.single_action_space.high
         keys = _metric_keys(core.task.name)
         n, steps = core.num_envs, core.episode_steps
         final = {k: np.full(n, np.nan) for k in keys}
@@ -270,10 +272,9 @@ def run_cases(controller, env_id: str, cases: Sequence, *, env_kwargs: Mapping |
         tr: dict[str, list] = {}
         for _ in range(steps):
             a = np.asarray(policy(obs), float).reshape(n, -1)
-            if noisy.any():
+            if dithered:
                 u = rng.uniform(-1.0, 1.0, a.shape) * amp[:, None]
-                space = env.single_action_space
-                a = np.where(noisy[:, None], np.clip(a + u, space.low, space.high), a)
+                a = np.where(noisy[:, None], np.clip(a + u, a_low, a_high), a)
             obs, _, term, trunc, info = env.step(a)
             if record:
                 rec = {"t": core.t.copy(), "position_m": core.state.rod_x.copy(),
