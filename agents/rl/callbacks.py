@@ -233,7 +233,7 @@ def make_callbacks(cfg: TrainConfig, run: Path, eval_env: Any, segment: str, tot
     if cfg.ppo.gamma_by_load is not None:
         from agents.rl.discount import LoadDiscount
 
-        cbs.append(LoadDiscount(cfg.ppo.gamma_by_load))
+        cbs.append(LoadDiscount(cfg.ppo.gamma_by_load, cfg.ppo.gamma_reward_scale))
     step_calls = lambda t: max(1, t // cfg.n_envs)  # noqa: E731 - callbacks count vec steps
     if cfg.checkpoint_freq > 0:
         cbs.append(Checkpoint(step_calls(cfg.checkpoint_freq)))

@@ -92,6 +92,14 @@ class PPOConfig:
     [[0.0, 0.99], [1.0, 0.98]]: the longer horizon at the light loads only); needs a task
     whose step info reports ``load_n``. None: ``gamma`` for every transition (which
     also sets VecNormalize's reward scaling either way). :mod:`agents.rl.discount`."""
+    gamma_reward_scale: bool = False
+    """With ``gamma_by_load``: weigh each transition's reward by (1 - gamma(L)) / (1 -
+    gamma), so that every load's discounted returns (and so its values and advantages)
+    have the scale of ``gamma``'s instead of growing as 1 / (1 - gamma(L)). The load is
+    fixed within an episode and observed, so this rescales each load's problem by a
+    constant and leaves its best policy unchanged; what it changes is how much each
+    load weighs in the shared value fit and in the batch's advantage normalisation.
+    Needs every gamma of the table and ``gamma`` below 1."""
     policy_warmup: int = 0
     """Timesteps at the start of training during which only the value network learns: the
     policy (its log std included) stays frozen, so the critic fits the initial policy
@@ -422,6 +430,12 @@ def _check_ranges(cfg: TrainConfig, where: str) -> None:
             check_table(p.gamma_by_load)
         except ValueError as e:
             raise ConfigError(f"{where}: key {e}") from None
+    if p.gamma_reward_scale:
+        need("ppo.gamma_reward_scale", p.gamma_by_load is not None,
+             "false unless ppo.gamma_by_load is set (it scales by that table's discounts)")
+        need("ppo.gamma_reward_scale", p.gamma < 1
+             and all(float(g) < 1 for _, g in p.gamma_by_load),
+             "false unless ppo.gamma and every gamma of ppo.gamma_by_load are below 1")
     need("ppo.policy_warmup", 0 <= p.policy_warmup <= cfg.total_timesteps,
          f"an integer in [0, total_timesteps = {cfg.total_timesteps}]")
     need("ppo.sde_sample_freq", p.sde_sample_freq >= -1,

@@ -13,6 +13,12 @@ transition in the GAE recursion, and :class:`LoadDiscount`, the callback that fi
 every step and discounts the value bootstrap of time-limit truncated episodes by the same
 gamma(L) (SB3 adds ``model.gamma * V(terminal observation)`` to such a reward; the
 callback adds the difference to gamma(L) first).
+
+With ``ppo.gamma_reward_scale`` the callback also weighs each reward by (1 - gamma(L)) /
+(1 - gamma) before it is stored: a load discounted by 0.99 then has the return scale of
+one discounted by ``gamma`` (0.98: half its unscaled returns), so the loads share the
+value fit and the advantage normalisation on an equal footing. Within one episode the
+load, and so the weight, is constant, so each load's best policy is unchanged.
 """
 
 from __future__ import annotations
@@ -86,9 +92,10 @@ class LoadDiscount(BaseCallback):
     discounts truncated episodes' value bootstrap by gamma(L) instead of the model's
     scalar gamma."""
 
-    def __init__(self, table: Sequence[tuple[float, float]]):
+    def __init__(self, table: Sequence[tuple[float, float]], scale_rewards: bool = False):
         super().__init__()
         self.table = check_table(table)
+        self.scale_rewards = scale_rewards
 
     def _on_step(self) -> bool:
         import torch
@@ -105,6 +112,8 @@ class LoadDiscount(BaseCallback):
         g = gamma_of_load(self.table, loads)
         buf.gammas[buf.pos] = g
         rewards, dones = self.locals["rewards"], self.locals["dones"]
+        if self.scale_rewards:  # in place: SB3 stores this array after the callbacks
+            rewards *= ((1.0 - g) / (1.0 - self.model.gamma)).astype(rewards.dtype)
         for i in np.flatnonzero(dones):
             info = infos[i]
             if info.get("terminal_observation") is None or \

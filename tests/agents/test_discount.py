@@ -119,3 +119,53 @@ def test_bad_tables_are_refused_naming_the_key(tiny_config, table):
     tiny = yaml.safe_load(tiny_config.read_text())
     with pytest.raises(ConfigError, match="ppo.gamma_by_load"):
         from_dict({**tiny, "ppo": {**tiny["ppo"], "gamma_by_load": table}})
+
+
+def test_reward_scale_weighs_each_reward_by_its_discount(tiny_config, tmp_path):
+    """ppo.gamma_reward_scale: the first rollout (8 envs x 128 steps, no episode ends:
+    episodes are 200 control steps) of two runs with the same seed, one scaled and one
+    not, differs only in the stored rewards, and those by (1 - gamma(L)) / (1 - gamma)
+    of each step's load, to float32 rounding (rtol 1e-6). Reward normalisation is off,
+    so the stored reward is the env's."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    tiny = yaml.safe_load(tiny_config.read_text())
+    table = [[0.0, 0.99], [4.0, 0.9]]
+
+    def first_rollout(scale, out):
+        seen = {"loads": []}
+
+        class Grab(BaseCallback):
+            def _on_step(self):
+                if "rewards" not in seen:
+                    seen["loads"].append([i["load_n"] for i in self.locals["infos"]])
+                return True
+
+            def _on_rollout_end(self):
+                buf = self.model.rollout_buffer
+                seen.setdefault("rewards", buf.rewards.copy())
+                seen.setdefault("obs", buf.observations.copy())
+
+        cfg = from_dict({**tiny, "total_timesteps": 1024, "eval": {"freq": 0},
+                         "normalize": {"obs": True, "reward": False},
+                         "ppo": {**tiny["ppo"], "gamma": 0.98, "gamma_by_load": table,
+                                 "gamma_reward_scale": scale}})
+        train(cfg, tmp_path / out, log=lambda *a: None, extra_callbacks=[Grab()])
+        return seen
+
+    plain, scaled = first_rollout(False, "plain"), first_rollout(True, "scaled")
+    np.testing.assert_array_equal(plain["obs"], scaled["obs"])
+    loads = np.array(plain["loads"])
+    weight = (1.0 - gamma_of_load(table, loads)) / (1.0 - 0.98)
+    assert np.ptp(weight) > 1.0 and np.all(np.abs(plain["rewards"]) > 0)
+    np.testing.assert_allclose(scaled["rewards"], plain["rewards"] * weight, rtol=1e-6)
+
+
+@pytest.mark.parametrize("ppo", [{"gamma_reward_scale": True},
+                                 {"gamma_reward_scale": True, "gamma_by_load": [[0.0, 1.0]]},
+                                 {"gamma_reward_scale": True, "gamma": 1.0,
+                                  "gamma_by_load": [[0.0, 0.99]]}])
+def test_reward_scale_needs_a_table_below_one(tiny_config, ppo):
+    tiny = yaml.safe_load(tiny_config.read_text())
+    with pytest.raises(ConfigError, match="ppo.gamma_reward_scale"):
+        from_dict({**tiny, "ppo": {**tiny["ppo"], **ppo}})
