@@ -168,12 +168,14 @@ class PolicyWarmup(_progress_callback_base()):
             self._set(False)
 
 
-def make_callbacks(cfg: TrainConfig, run: Path, eval_env: Any, segment: str, total: int
-                   ) -> Any:
+def make_callbacks(cfg: TrainConfig, run: Path, eval_env: Any, segment: str, total: int,
+                   stage: str = "main") -> Any:
     """The CallbackList of a training segment: rollout speed logger, progress bar up to
     ``total`` timesteps, checkpoints every ``cfg.checkpoint_freq`` timesteps and, with
     ``eval_env``, the periodic evaluation (:class:`SpeedEvalCallback`) logged to eval/
-    (eval/<segment>/ when resumed) that saves a strictly better best model."""
+    (eval/<segment>/ when resumed) that saves a best model strictly better than the
+    ``stage``'s best so far (a first training stage's best does not count for the
+    second)."""
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
     class SpeedLogger(BaseCallback):
@@ -222,7 +224,7 @@ def make_callbacks(cfg: TrainConfig, run: Path, eval_env: Any, segment: str, tot
             reward = float(self.parent.best_mean_reward)
             if not reward > self.best:
                 return True
-            save_best(self.model, run, reward, self.best)
+            save_best(self.model, run, reward, self.best, stage)
             self.best = reward
             return True
 
@@ -238,7 +240,7 @@ def make_callbacks(cfg: TrainConfig, run: Path, eval_env: Any, segment: str, tot
     if cfg.checkpoint_freq > 0:
         cbs.append(Checkpoint(step_calls(cfg.checkpoint_freq)))
     if eval_env is not None and cfg.eval.freq > 0:
-        best = read_best(run)
+        best = read_best(run, stage)
         ev = SpeedEvalCallback(
             eval_env, callback_on_new_best=SaveBest(best),
             n_eval_episodes=cfg.eval.n_episodes, eval_freq=step_calls(cfg.eval.freq),

@@ -117,17 +117,22 @@ def save_pair(model: Any, zip_path: Path, pkl_path: Path | None) -> None:
 # --------------------------------------------------------------------------- best model
 
 
-def read_best(run: Path) -> float:
+def read_best(run: Path, stage: str = "main") -> float:
     """Mean reward of the run's best model so far (-inf without one): best/best.json, or
-    for runs without it the best of their evaluations.npz files."""
+    for runs without it the best of their evaluations.npz files. -inf when best.json's
+    best is of another training stage (its ``stage``, "main" when absent; see
+    :mod:`agents.rl.start_stage`)."""
     run = Path(run)
     path = run / "best" / BEST_FILE
     if path.is_file():
         try:
-            v = float(json.loads(path.read_text())["mean_reward"])
+            data = json.loads(path.read_text())
+            if data.get("stage", "main") != stage:
+                return -math.inf
+            v = float(data["mean_reward"])
             if not math.isnan(v):
                 return v
-        except (ValueError, KeyError, TypeError, OSError):
+        except (ValueError, KeyError, TypeError, OSError, AttributeError):
             pass
     if not (run / "best" / "best_model.zip").exists():
         return -math.inf
@@ -143,9 +148,11 @@ def read_best(run: Path) -> float:
     return best
 
 
-def save_best(model: Any, run: Path, reward: float, previous: float = -math.inf) -> None:
+def save_best(model: Any, run: Path, reward: float, previous: float = -math.inf,
+              stage: str = "main") -> None:
     """Write best/vecnormalize.pkl, best/best_model.zip and best/best.json (atomically,
-    in this order; signals held until done)."""
+    in this order; signals held until done). ``stage``: the training stage of this best,
+    recorded when it is not "main" (a first stage's, :mod:`agents.rl.start_stage`)."""
     d = Path(run) / "best"
     d.mkdir(parents=True, exist_ok=True)
     with signals_held():
@@ -156,6 +163,8 @@ def save_best(model: Any, run: Path, reward: float, previous: float = -math.inf)
                 history = list(json.loads(path.read_text()).get("history", []))
         save_pair(model, d / "best_model.zip", d / "vecnormalize.pkl")
         entry = {"mean_reward": reward, "num_timesteps": int(model.num_timesteps)}
+        if stage != "main":
+            entry["stage"] = stage
         history.append(entry)
         data = {**entry, "previous_mean_reward": previous if math.isfinite(previous)
                 else None, "history": history}

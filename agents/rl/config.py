@@ -42,6 +42,10 @@ DEVICES = ("auto", "cpu", "cuda", "mps")
 """Torch devices of the policy (or 'cuda:N')."""
 
 
+FIXED_ON_RESUME = ("policy.net_arch", "policy.vf_arch", "policy.activation_fn",
+                   "policy.log_std_init", "policy.ortho_init", "ppo.use_sde", "normalize.obs")
+"""Keys a resume cannot apply: the saved network and its inputs fix them."""
+
 RESIDUAL_TASKS = {"PiezoLegsPosition-v0": "position", "PiezoLegsSpeed-v0": "tracking"}
 """The env ids a residual baseline exists for -> their task name."""
 
@@ -175,6 +179,23 @@ class ResidualConfig:
 
 
 @dataclass
+class StartConfig:
+    """A first stage of the run on other settings (a curriculum of two stages): the first
+    ``timesteps`` steps train with the ``set`` overrides applied, then the run continues
+    to ``total_timesteps`` on the config's own settings, exactly as ``piezo-train
+    --resume`` with those settings would (same model, optimiser state and VecNormalize
+    statistics; the schedules run over the whole run). :mod:`agents.rl.start_stage`."""
+
+    timesteps: int = 0
+    """Steps of the first stage, in [0, total_timesteps); 0: no first stage."""
+    set: dict[str, Any] = field(default_factory=dict)
+    """Dotted keys and their values during the first stage, as ``--set`` takes them (e.g.
+    {env.load_range: [0.0, 1.0], ppo.lr_schedule: constant}); not seed, total_timesteps,
+    env_id, start.* or the keys a resume cannot change (the policy network, use_sde,
+    normalize.obs)."""
+
+
+@dataclass
 class TrainConfig:
     """One PPO training run."""
 
@@ -209,6 +230,8 @@ class TrainConfig:
     """Periodic evaluation."""
     residual: ResidualConfig = field(default_factory=ResidualConfig)
     """A baseline controller the policy corrects (closed-loop tasks; default: none)."""
+    start: StartConfig = field(default_factory=StartConfig)
+    """A first training stage on other settings (default: none)."""
 
     def to_dict(self) -> dict:
         """Plain data (YAML-safe)."""
@@ -474,6 +497,10 @@ def from_dict(data: dict, where: str = "<config>") -> TrainConfig:
     cfg = _build(TrainConfig, data, "", where)
     _check_ranges(cfg, where)
     _check_env(cfg, where)
+    if cfg.start.timesteps or cfg.start.set:
+        from agents.rl.start_stage import stage_config
+
+        stage_config(cfg, where)  # validates the first stage's settings
     return cfg
 
 
@@ -507,20 +534,24 @@ def parse_override(item: str) -> tuple[str, Any]:
     return key, value
 
 
+def set_dotted(data: dict, key: str, value) -> None:
+    """Set the dotted ``key`` of the nested mapping ``data`` to ``value`` (in place)."""
+    parts = key.split(".")
+    node = data
+    for p in parts[:-1]:
+        if not isinstance(node.get(p), dict):
+            node[p] = {}
+        node = node[p]
+    node[parts[-1]] = value
+
+
 def apply_overrides(data: dict, overrides: list[str]) -> dict:
     """A copy of ``data`` with dotted ``key=value`` overrides applied."""
     import copy
 
     out = copy.deepcopy(data) if data else {}
     for item in overrides or []:
-        key, value = parse_override(item)
-        parts = key.split(".")
-        node = out
-        for p in parts[:-1]:
-            if not isinstance(node.get(p), dict):
-                node[p] = {}
-            node = node[p]
-        node[parts[-1]] = value
+        set_dotted(out, *parse_override(item))
     return out
 
 

@@ -83,6 +83,7 @@ from agents.rl.checkpoints import (
 )
 from agents.rl.config import (
     CONFIG_FILE,
+    FIXED_ON_RESUME,
     ConfigError,
     TrainConfig,
     config_text,
@@ -91,6 +92,7 @@ from agents.rl.config import (
 )
 from agents.rl.residual_env import with_baseline_gains
 from agents.rl.signals import EXIT_STATUS, Interrupted, signals_held, stop_on_signals
+from agents.rl.start_stage import train_staged
 
 __all__ = [
     "FIXED_ON_RESUME",
@@ -98,6 +100,7 @@ __all__ = [
     "config_from_run",
     "main",
     "train",
+    "train_staged",
     # defined in agents.rl.build, .checkpoints, .callbacks and .signals, importable from
     # here as before
     "build_model",
@@ -131,11 +134,6 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------- resume checks
-
-
-FIXED_ON_RESUME = ("policy.net_arch", "policy.vf_arch", "policy.activation_fn",
-                   "policy.log_std_init", "policy.ortho_init", "ppo.use_sde", "normalize.obs")
-"""Keys a resume cannot apply: the saved network and its inputs fix them."""
 
 
 def _flat(d: dict, prefix: str = "") -> dict:
@@ -244,17 +242,23 @@ def _prepare(cfg: TrainConfig, run: Path, resume: bool) -> _Setup:
 
 
 def train(cfg: TrainConfig, run: Path, resume: bool = False,
-          log: Callable[..., Any] = print, extra_callbacks: Sequence[Any] = ()) -> dict:
+          log: Callable[..., Any] = print, extra_callbacks: Sequence[Any] = (),
+          stage: str = "main", record: TrainConfig | None = None) -> dict:
     """Train (or continue) a run; returns the summary written to train_summary.json.
     ``extra_callbacks``: more SB3 callbacks (e.g. for tests). Raises TrainError (nothing
     written) for a directory, checkpoint or override that cannot be used, and
     :class:`Interrupted` (a KeyboardInterrupt) after saving a checkpoint on SIGINT or
-    SIGTERM."""
+    SIGTERM. ``stage`` and ``record`` are for a config with a first stage
+    (:func:`agents.rl.start_stage.train_staged`, which runs such a config): the stage
+    whose best model the evaluations compete for, and the config that config.yaml
+    records (default ``cfg``). This function trains ``cfg`` as it is, ignoring
+    ``cfg.start``."""
     import torch
     from stable_baselines3.common.logger import configure
 
     run = Path(run)
     cfg = with_baseline_gains(cfg)  # a residual run records the loop it trains on
+    record = cfg if record is None else with_baseline_gains(record)
     if cfg.torch_threads > 0:  # before the model is built: its initial weights depend on it
         torch.set_num_threads(cfg.torch_threads)
     setup = _prepare(cfg, run, resume)
@@ -273,13 +277,13 @@ def train(cfg: TrainConfig, run: Path, resume: bool = False,
         with stop_on_signals():  # from the first file written: a signal saves a checkpoint
             with signals_held():  # the config is written whole, then a signal stops
                 run.mkdir(parents=True, exist_ok=True)
-                atomic_write(run / CONFIG_FILE, text_writer(config_text(cfg)))
+                atomic_write(run / CONFIG_FILE, text_writer(config_text(record)))
             if resume:
                 log(f"resuming {run} from {setup.resumed_from.name} at "
                     f"{model.num_timesteps} timesteps")
             log_dir = run / "logs" / segment if segment else run / "logs"
             model.set_logger(configure(str(log_dir), logger_formats()))
-            cb = make_callbacks(cfg, run, eval_env, segment, cfg.total_timesteps)
+            cb = make_callbacks(cfg, run, eval_env, segment, cfg.total_timesteps, stage)
             cb.callbacks.extend(extra_callbacks)
             model.learn(remaining, callback=cb, reset_num_timesteps=not resume,
                         progress_bar=False)
@@ -345,7 +349,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             check_fresh_run_dir(run)
         print(f"training {cfg.env_id} ({cfg.env or 'default env'}) for "
               f"{cfg.total_timesteps} timesteps on {cfg.n_envs} envs -> {run}")
-        summary = train(cfg, run, resume=bool(a.resume))
+        summary = train_staged(cfg, run, resume=bool(a.resume))
     except (ConfigError, TrainError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

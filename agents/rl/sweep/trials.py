@@ -195,7 +195,7 @@ def run_trial(trial: dict, sweep_dir: str | Path,
     """Train (or continue) one trial in ``sweep_dir/<name>``; returns its row of the
     merged table (also written to ``sweep_result.json``). ``report(metrics)`` is called
     at every periodic evaluation and once at the end."""
-    from agents.rl.train import latest_checkpoint, read_run_config, train
+    from agents.rl.train import latest_checkpoint, read_run_config, train_staged
 
     report = report or (lambda m: None)
     name = trial["name"]
@@ -224,7 +224,7 @@ def run_trial(trial: dict, sweep_dir: str | Path,
     rep = _eval_callback_class()(run, report, extra)
     if not trial_trained(run):
         log(f"{name}: {'resuming' if resume else 'training'} -> {run}")
-        train(cfg, run, resume=resume, log=log, extra_callbacks=[rep])
+        train_staged(cfg, run, resume=resume, log=log, extra_callbacks=[rep])
     else:
         log(f"{name}: already trained")
     summary = _summary(run) or {}

@@ -1,0 +1,134 @@
+"""A first training stage on other settings (``start`` in a training config).
+
+A curriculum of two stages in one run directory: the first ``start.timesteps`` steps train
+on the config with the ``start.set`` overrides applied, then the run continues to
+``total_timesteps`` on the config's own settings. The second stage is a resume of the
+first (:func:`agents.rl.train.train` with ``resume=True``): the model, its optimiser
+state and the VecNormalize statistics carry over, the step count and the learning-rate
+and clip schedules run over the whole run, and the second stage's envs draw new episodes
+(seed + 1000, as every resumed segment does). So a run with ``start`` is, bit for bit, the
+two commands ``piezo-train --config C --set K=V ... --set total_timesteps=T`` and
+``piezo-train --resume DIR`` with C's own settings.
+
+The run directory records the whole config (``start`` included) from the first step on,
+so ``piezo-train --resume DIR`` of a run stopped in either stage continues where it
+stopped. Each stage keeps its own best model: an evaluation of the first stage (on its own
+load range, say) is not comparable with the second's, so the first evaluation of the
+second stage replaces the first stage's best model, and only the second stage's best is
+left at the end (best/best.json marks the stage of its best).
+
+Example (``configs/ppo_lower.yaml``): the lowering drive first learns the light loads
+alone, where it finds the faster of its two 0 N cycles, and then all loads::
+
+    start:
+      timesteps: 6000000
+      set: {env.load_range: [0.0, 1.0], ppo.gamma_by_load: [[0.0, 0.99]],
+            ppo.lr_schedule: constant, ppo.learning_rate: 1.5e-4}
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["FIXED_IN_STAGE", "stage_config", "train_staged", "steps_done"]
+
+FIXED_IN_STAGE = ("seed", "total_timesteps", "env_id", "start")
+"""Keys (and key prefixes) that ``start.set`` cannot change, besides those a resume
+cannot change (``agents.rl.config.FIXED_ON_RESUME``)."""
+
+
+def stage_config(cfg, where: str = "<config>"):
+    """The first stage's config of ``cfg`` (its ``start.set`` applied, ``total_timesteps``
+    = ``start.timesteps``, no start of its own), or None when ``cfg`` has no first stage.
+    ConfigError naming ``start.*`` for a first stage that cannot be run."""
+    from agents.rl.config import FIXED_ON_RESUME, ConfigError, from_dict, set_dotted
+
+    st = cfg.start
+    if st.timesteps == 0 and not st.set:
+        return None
+    if not 0 < st.timesteps < cfg.total_timesteps:
+        raise ConfigError(f"{where}: key 'start.timesteps' = {st.timesteps!r} is out of "
+                          f"range: it must be an integer in [1, total_timesteps = "
+                          f"{cfg.total_timesteps}) when start.set is given (0: no first "
+                          "stage)")
+    if not st.set:
+        raise ConfigError(f"{where}: key 'start.set' is empty: a first stage needs at least "
+                          "one setting to change (or start.timesteps: 0 for none)")
+    for k in _dotted(st.set):
+        fixed = [f for f in (*FIXED_IN_STAGE, *FIXED_ON_RESUME)
+                 if k == f or k.startswith(f + ".")]
+        if fixed:
+            raise ConfigError(f"{where}: key 'start.set.{k}' cannot be changed in the first "
+                              f"stage ({fixed[0]} is the same for both stages); it must be "
+                              "none of " + ", ".join((*FIXED_IN_STAGE, *FIXED_ON_RESUME)))
+    data = cfg.to_dict()
+    data["start"] = {}
+    for key, value in _dotted(st.set).items():
+        set_dotted(data, key, value)
+    data["total_timesteps"] = st.timesteps
+    return from_dict(data, f"{where}: start.set")
+
+
+SECTIONS = ("env", "ppo", "policy", "normalize", "eval", "residual")
+"""Top-level keys whose mapping ``start.set`` may also give nested ({ppo: {gamma: 0.99}}
+for ppo.gamma, as ``--set start.set.ppo.gamma=0.99`` writes it)."""
+
+
+def _dotted(settings: dict) -> dict:
+    """``start.set`` with nested section mappings flattened to dotted keys."""
+    out = {}
+    for key, value in settings.items():
+        k = str(key)
+        if k in SECTIONS and isinstance(value, dict):
+            out.update({f"{k}.{sub}": v for sub, v in value.items()})
+        else:
+            out[k] = value
+    return out
+
+
+def steps_done(run: Path, cfg) -> int:
+    """Timesteps of the newest intact checkpoint (or final model) of ``run``; 0 without."""
+    from agents.rl.checkpoints import checkpoints
+
+    cands = checkpoints(Path(run), cfg.normalize.obs or cfg.normalize.reward)
+    return int(cands[0][2]) if cands else 0
+
+
+def _check_spaces(first, cfg) -> None:
+    """ConfigError (before any training) when the two stages' envs differ in their
+    observation or action space: the second stage could not load the first's model."""
+    from agents.rl.build import make_vec_env
+    from agents.rl.config import ConfigError
+
+    a, b = (make_vec_env(c, 1, c.seed) for c in (first, cfg))
+    try:
+        for name in ("observation_space", "action_space"):
+            if getattr(a, name) != getattr(b, name):
+                raise ConfigError(f"start.set: the first stage's env has the {name} "
+                                  f"{getattr(a, name)}, the config's {getattr(b, name)}; both "
+                                  "stages must have the same spaces")
+    finally:
+        a.close()
+        b.close()
+
+
+def train_staged(cfg, run: Path, resume: bool = False, log: Callable[..., Any] = print,
+                 extra_callbacks: Sequence[Any] = ()) -> dict:
+    """Train (or continue) ``run`` as :func:`agents.rl.train.train` does, through the
+    first stage of ``cfg.start`` when it has one; returns the final summary."""
+    from agents.rl.train import train
+
+    first = stage_config(cfg)
+    if first is None:
+        return train(cfg, run, resume=resume, log=log, extra_callbacks=extra_callbacks)
+    _check_spaces(first, cfg)
+    if not resume or steps_done(run, cfg) < cfg.start.timesteps:
+        log(f"first stage: {cfg.start.timesteps} timesteps with "
+            + ", ".join(f"{k}={v!r}" for k, v in _dotted(cfg.start.set).items()))
+        train(first, run, resume=resume, log=log, extra_callbacks=extra_callbacks,
+              stage="start", record=cfg)
+        log(f"second stage: the config's own settings up to {cfg.total_timesteps} timesteps")
+    return train(cfg, run, resume=True, log=log, extra_callbacks=extra_callbacks,
+                 stage="main")
