@@ -17,9 +17,11 @@ load range, say) is not comparable with the second's, so the first evaluation of
 second stage replaces the first stage's best model, and only the second stage's best is
 left at the end (best/best.json marks the stage of its best).
 
-Example (``configs/ppo_lower.yaml``): the lowering drive first learns the light loads
-alone, where it finds the faster of its two 0 N cycles, and then all loads::
+Example (added to ``configs/ppo_lower.yaml``, docs/sweeps.md "Lowering: a first stage on
+the light loads"): the lowering drive first learns the light loads alone, where every seed
+finds the faster of its two 0 N cycles, and then all loads::
 
+    total_timesteps: 18000000
     start:
       timesteps: 6000000
       set: {env.load_range: [0.0, 1.0], ppo.gamma_by_load: [[0.0, 0.99]],
