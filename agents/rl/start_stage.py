@@ -17,9 +17,9 @@ load range, say) is not comparable with the second's, so the first evaluation of
 second stage replaces the first stage's best model, and only the second stage's best is
 left at the end (best/best.json marks the stage of its best).
 
-Example (added to ``configs/ppo_lower.yaml``, docs/sweeps.md "Lowering: a first stage on
-the light loads"): the lowering drive first learns the light loads alone, where every seed
-finds the faster of its two 0 N cycles, and then all loads::
+Example, the lowering experiment of docs/sweeps.md ("Lowering: a first stage on the light
+loads") on top of ``configs/ppo_lower.yaml``: the lowering drive first learns the light
+loads alone, where every seed finds the faster of its two 0 N cycles, and then all loads::
 
     total_timesteps: 18000000
     start:
