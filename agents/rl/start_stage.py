@@ -34,7 +34,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["FIXED_IN_STAGE", "stage_config", "train_staged", "steps_done"]
+__all__ = ["FIXED_IN_STAGE", "stage_config", "train_staged"]
 
 FIXED_IN_STAGE = ("seed", "total_timesteps", "env_id", "start")
 """Keys (and key prefixes) that ``start.set`` cannot change, besides those a resume
@@ -90,14 +90,6 @@ def _dotted(settings: dict) -> dict:
     return out
 
 
-def steps_done(run: Path, cfg) -> int:
-    """Timesteps of the newest intact checkpoint (or final model) of ``run``; 0 without."""
-    from agents.rl.checkpoints import checkpoints
-
-    cands = checkpoints(Path(run), cfg.normalize.obs or cfg.normalize.reward)
-    return int(cands[0][2]) if cands else 0
-
-
 def _check_spaces(first, cfg) -> None:
     """ConfigError (before any training) when the two stages' envs differ in their
     observation or action space: the second stage could not load the first's model."""
@@ -120,13 +112,16 @@ def train_staged(cfg, run: Path, resume: bool = False, log: Callable[..., Any] =
                  extra_callbacks: Sequence[Any] = ()) -> dict:
     """Train (or continue) ``run`` as :func:`agents.rl.train.train` does, through the
     first stage of ``cfg.start`` when it has one; returns the final summary."""
+    from agents.rl.checkpoints import latest_checkpoint
     from agents.rl.train import train
 
     first = stage_config(cfg)
     if first is None:
         return train(cfg, run, resume=resume, log=log, extra_callbacks=extra_callbacks)
     _check_spaces(first, cfg)
-    if not resume or steps_done(run, cfg) < cfg.start.timesteps:
+    newest = latest_checkpoint(Path(run), cfg.normalize.obs or cfg.normalize.reward) \
+        if resume else None
+    if newest is None or newest[2] < cfg.start.timesteps:
         log(f"first stage: {cfg.start.timesteps} timesteps with "
             + ", ".join(f"{k}={v!r}" for k, v in _dotted(cfg.start.set).items()))
         train(first, run, resume=resume, log=log, extra_callbacks=extra_callbacks,

@@ -243,20 +243,26 @@ def _prepare(cfg: TrainConfig, run: Path, resume: bool) -> _Setup:
 
 def train(cfg: TrainConfig, run: Path, resume: bool = False,
           log: Callable[..., Any] = print, extra_callbacks: Sequence[Any] = (),
-          stage: str = "main", record: TrainConfig | None = None) -> dict:
+          stage: str | None = None, record: TrainConfig | None = None) -> dict:
     """Train (or continue) a run; returns the summary written to train_summary.json.
     ``extra_callbacks``: more SB3 callbacks (e.g. for tests). Raises TrainError (nothing
     written) for a directory, checkpoint or override that cannot be used, and
     :class:`Interrupted` (a KeyboardInterrupt) after saving a checkpoint on SIGINT or
-    SIGTERM. ``stage`` and ``record`` are for a config with a first stage
-    (:func:`agents.rl.start_stage.train_staged`, which runs such a config): the stage
-    whose best model the evaluations compete for, and the config that config.yaml
-    records (default ``cfg``). This function trains ``cfg`` as it is, ignoring
-    ``cfg.start``."""
+    SIGTERM. A config with a first stage (``start``) is run by
+    :func:`agents.rl.start_stage.train_staged`, which calls this once per stage with
+    ``stage`` (the stage whose best model the evaluations compete for: 'start' or
+    'main') and ``record`` (the config config.yaml records, default ``cfg``); called
+    without ``stage``, such a config is refused (TrainError) rather than trained without
+    its first stage."""
     import torch
     from stable_baselines3.common.logger import configure
 
     run = Path(run)
+    if stage is None:
+        if cfg.start.timesteps or cfg.start.set:
+            raise TrainError("this config has a first stage (start); train it with "
+                             "agents.rl.start_stage.train_staged (as piezo-train does)")
+        stage = "main"
     cfg = with_baseline_gains(cfg)  # a residual run records the loop it trains on
     record = cfg if record is None else with_baseline_gains(record)
     if cfg.torch_threads > 0:  # before the model is built: its initial weights depend on it

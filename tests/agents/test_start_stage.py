@@ -125,3 +125,13 @@ def test_stages_with_other_spaces_are_refused_before_any_file(tiny_config, tmp_p
     with pytest.raises(ConfigError, match="observation_space"):
         train_staged(cfg, tmp_path / "run", log=lambda *a: None)
     assert not (tmp_path / "run").exists()
+
+
+def test_train_alone_refuses_a_config_with_a_first_stage(tiny_config, tmp_path):
+    """train() without a stage would skip the first stage silently: it refuses instead,
+    before any file is written."""
+    from agents.rl.checkpoints import TrainError
+
+    with pytest.raises(TrainError, match="train_staged"):
+        train(_cfg(tiny_config, start=START), tmp_path / "run", log=lambda *a: None)
+    assert not (tmp_path / "run").exists()
