@@ -14,7 +14,12 @@ import numpy as np
 
 from agents.evaluation import export
 from agents.rl import resolve
-from agents.rl.checkpoints import latest_checkpoint, load_vecnormalize, read_run_config
+from agents.rl.checkpoints import (
+    latest_checkpoint,
+    load_vecnormalize,
+    read_run_config,
+    stats_path,
+)
 from agents.rl.config import TrainConfig
 
 __all__ = [
@@ -59,7 +64,7 @@ def resolve_run(run: str | Path, which: str = "best", name: str = "ppo") -> Poli
         if not p.is_file():
             raise EvalError(f"--model {which}: no such model file (expected best, final, "
                             "latest or the path of a model .zip)")
-        norm = p.with_name("vecnormalize.pkl")
+        norm = stats_path(p)  # a checkpoint's, the final model's or vecnormalize.pkl
         return PolicyRun(name, run, cfg, p, norm if norm.exists() else None)
     cands = []
     if which == "best":

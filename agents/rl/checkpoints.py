@@ -42,6 +42,7 @@ __all__ = [
     "run_artefacts",
     "save_best",
     "save_checkpoint",
+    "stats_path",
     "save_pair",
     "text_writer",
     "update_summary",
@@ -241,6 +242,19 @@ def _needs_norm(run: Path) -> bool:
     return cfg.normalize.obs or cfg.normalize.reward
 
 
+def stats_path(model_path: Path) -> Path:
+    """Where the VecNormalize statistics saved with a model zip lie: model_N_steps.zip ->
+    model_vecnormalize_N_steps.pkl, final_model.zip -> final_vecnormalize.pkl, any other
+    zip (best/best_model.zip, an exported model) -> vecnormalize.pkl beside it."""
+    model_path = Path(model_path)
+    m = CKPT_RE.fullmatch(model_path.name)
+    if m:
+        return model_path.with_name(f"model_vecnormalize_{m.group(1)}_steps.pkl")
+    if model_path.name == "final_model.zip":
+        return model_path.with_name("final_vecnormalize.pkl")
+    return model_path.with_name("vecnormalize.pkl")
+
+
 def checkpoints(run: Path, need_norm: bool | None = None) -> list[tuple[Path, Path | None, int]]:
     """Every intact (model zip, VecNormalize pkl or None, timesteps) of the run, newest
     first: the checkpoints and the final model. A zip that is incomplete or corrupt, or
@@ -254,12 +268,12 @@ def checkpoints(run: Path, need_norm: bool | None = None) -> list[tuple[Path, Pa
         m = CKPT_RE.fullmatch(p.name)
         if m:
             n = int(m.group(1))
-            found.append((n, 1, p, p.with_name(f"model_vecnormalize_{n}_steps.pkl")))
+            found.append((n, 1, p, stats_path(p)))
     final = run / "final_model.zip"
     if final.exists():
         n = _zip_timesteps(final)
         if n is not None:
-            found.append((n, 0, final, run / "final_vecnormalize.pkl"))
+            found.append((n, 0, final, stats_path(final)))
     out = []
     for n, _, p, norm in sorted(found, key=lambda t: (t[0], t[1]), reverse=True):
         if _zip_timesteps(p) is None:

@@ -180,3 +180,20 @@ def test_applied_voltages_match_the_env(mode):
     t, v, dts = applied_voltages(venv.config, np.array(acts))
     per = len(dts) // len(acts)
     assert np.allclose(v[per::per], np.array(us), atol=1e-9)
+
+
+def test_a_model_file_finds_the_statistics_saved_with_it(trained_run):
+    """--model with a checkpoint zip takes that checkpoint's VecNormalize statistics
+    (model_vecnormalize_N_steps.pkl), the final model its final_vecnormalize.pkl, any
+    other zip the vecnormalize.pkl beside it: the names piezo-train saves them under."""
+    ckpt = sorted((trained_run / "checkpoints").glob("model_*_steps.zip"))[0]
+    n = ckpt.name.split("_")[1]
+    pr = resolve_run(trained_run, str(ckpt))
+    assert pr.norm_path == ckpt.with_name(f"model_vecnormalize_{n}_steps.pkl")
+    assert pr.norm_path.is_file()
+    final = trained_run / "final_model.zip"
+    assert resolve_run(trained_run, str(final)).norm_path == \
+        trained_run / "final_vecnormalize.pkl"
+    best = trained_run / "best" / "best_model.zip"
+    assert resolve_run(trained_run, str(best)).norm_path == \
+        trained_run / "best" / "vecnormalize.pkl"
