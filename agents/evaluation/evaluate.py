@@ -194,7 +194,9 @@ def evaluate(runs: list[PolicyRun], loads: Sequence[float], directions: Sequence
             continue
         if pr.model is None:
             pr.model = load_model(pr.model_path, device="cpu")
-        log(f"{pr.name}: {pr.model_path} ({d}, {n_seeds} seed(s), loads {loads})")
+        low = "" if pr.low_load is None else \
+            f"; loads below {pr.low_load_below:g} N: {pr.low_load.model_path}"
+        log(f"{pr.name}: {pr.model_path} ({d}, {n_seeds} seed(s), loads {loads}{low})")
         for load in loads:
             ro = rollout_policy(pr, load, n_seeds)
             c = ro["config"]
@@ -268,7 +270,11 @@ def evaluate(runs: list[PolicyRun], loads: Sequence[float], directions: Sequence
         figures = pl.all_figures(out, rows, details, runs, sweeps)
     result = {
         "runs": [{"name": p.name, "run": str(p.run), "model": str(p.model_path),
-                  "vecnormalize": str(p.norm_path) if p.norm_path else None} for p in runs],
+                  "vecnormalize": str(p.norm_path) if p.norm_path else None,
+                  **({} if p.low_load is None else {"low_load": {
+                      "below_n": p.low_load_below, "model": str(p.low_load.model_path),
+                      "vecnormalize": str(p.low_load.norm_path)
+                      if p.low_load.norm_path else None}})} for p in runs],
         "loads": list(loads), "directions": list(directions), "seeds": n_seeds,
         "columns": COLUMNS,
         "rows": [{k: json_value(v) for k, v in r.items()} for r in rows],

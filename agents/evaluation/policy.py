@@ -1,5 +1,6 @@
 """The trained policies piezo-eval runs: a run directory's model and VecNormalize files
-(:class:`PolicyRun`, :func:`resolve_run`), deterministic fixed-load episodes with their
+(:class:`PolicyRun`, :func:`resolve_run`; with its low-load policy, :func:`policy_for`
+picks the one that drives a load), deterministic fixed-load episodes with their
 metrics and exported drive cycle (:func:`rollout_policy`), and the driver voltages the
 env applied for a sequence of actions (:func:`applied_voltages`).
 """
@@ -27,6 +28,7 @@ __all__ = [
     "EvalError",
     "PolicyRun",
     "applied_voltages",
+    "policy_for",
     "resolve_run",
     "rollout_policy",
 ]
@@ -51,10 +53,45 @@ class PolicyRun:
     model: object = None
     env_config: object = None
     extra: dict = field(default_factory=dict)
+    low_load: PolicyRun | None = None
+    """The run's low-load policy (its low_load/ run), which drives the loads below
+    ``low_load_below``; None: the run's own policy drives every load."""
+    low_load_below: float = 0.0
+    """[N]; see ``low_load``."""
+
+
+def policy_for(pr: PolicyRun, load: float) -> PolicyRun:
+    """The policy of ``pr`` that drives ``load`` [N] (its low-load policy below
+    ``low_load_below``), its model loaded."""
+    from agents.rl.checkpoints import load_model
+
+    if pr.low_load is not None and load < pr.low_load_below:
+        pr = pr.low_load
+    if pr.model is None:
+        pr.model = load_model(pr.model_path, device="cpu")
+    return pr
 
 
 def resolve_run(run: str | Path, which: str = "best", name: str = "ppo") -> PolicyRun:
-    """The model and VecNormalize files of a run directory."""
+    """The model and VecNormalize files of a run directory (``which``: best, final,
+    latest or a model .zip), and of its low-load policy when the run has one (the same
+    choice; its best model when ``which`` is a file)."""
+    from agents.rl.low_load import LOW_LOAD_DIR, low_load_config
+
+    pr = _resolve_one(run, which, name)
+    if low_load_config(pr.cfg) is not None:
+        sub = pr.run / LOW_LOAD_DIR
+        if not (sub / "config.yaml").is_file():
+            raise EvalError(f"{pr.run}: its low-load policy (loads below "
+                            f"{pr.cfg.low_load.below:g} N) is not trained yet ({sub} holds "
+                            f"no run); train it with: piezo-train --resume {pr.run}")
+        pr.low_load = _resolve_one(sub, which if which in ("best", "final", "latest")
+                                   else "best", name)
+        pr.low_load_below = float(pr.cfg.low_load.below)
+    return pr
+
+
+def _resolve_one(run: str | Path, which: str, name: str) -> PolicyRun:
     run = Path(run)
     if not run.is_dir():
         raise EvalError(f"{run} is not a training run directory (no such folder)")
@@ -107,9 +144,12 @@ def applied_voltages(config: Any, actions: np.ndarray
 
 
 def rollout_policy(pr: PolicyRun, load: float, n_seeds: int, seed: int = 12345) -> dict:
-    """One deterministic episode per seed at a fixed load. Returns per-seed metrics and
-    the applied voltages of seed 0."""
+    """One deterministic episode per seed at a fixed load, driven by the run's policy for
+    that load (:func:`policy_for`). Returns per-seed metrics and the applied voltages of
+    seed 0."""
     from piezo_env.sb3 import make_sb3_vec_env
+
+    pr = policy_for(pr, load)
 
     kw = resolve.env_kwargs(pr.cfg, load=float(load), randomize=False)
     venv = make_sb3_vec_env(n_seeds, seed=seed, info_keys=POLICY_INFO_KEYS, **kw)

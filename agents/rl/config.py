@@ -196,6 +196,24 @@ class StartConfig:
 
 
 @dataclass
+class LowLoadConfig:
+    """A second policy for the low loads (a load-scheduled drive, as the engineered drives
+    are tuned at each load): trained after the run, in its low_load/ directory, for
+    ``timesteps`` steps on the config with the ``set`` overrides applied; the run's drive
+    hands every load below ``below`` to it. :mod:`agents.rl.low_load`."""
+
+    below: float = 0.0
+    """Loads below this [N] are driven by the low-load policy, in (0, the upper end of
+    env.load_range]; 0: no low-load policy."""
+    timesteps: int = 0
+    """Training steps of the low-load policy (>= 1 with ``below``)."""
+    set: dict[str, Any] = field(default_factory=dict)
+    """Dotted keys and their values for the low-load policy's training, as ``--set`` takes
+    them (e.g. {env.load_range: [0.0, 1.0]}); not seed, total_timesteps, env_id, start.*,
+    low_load.* or env.observe_load."""
+
+
+@dataclass
 class TrainConfig:
     """One PPO training run."""
 
@@ -232,6 +250,8 @@ class TrainConfig:
     """A baseline controller the policy corrects (closed-loop tasks; default: none)."""
     start: StartConfig = field(default_factory=StartConfig)
     """A first training stage on other settings (default: none)."""
+    low_load: LowLoadConfig = field(default_factory=LowLoadConfig)
+    """A second policy for the loads below ``low_load.below`` (default: none)."""
 
     def to_dict(self) -> dict:
         """Plain data (YAML-safe)."""
@@ -501,6 +521,10 @@ def from_dict(data: dict, where: str = "<config>") -> TrainConfig:
         from agents.rl.start_stage import stage_config
 
         stage_config(cfg, where)  # validates the first stage's settings
+    if cfg.low_load.below or cfg.low_load.timesteps or cfg.low_load.set:
+        from agents.rl.low_load import low_load_config
+
+        low_load_config(cfg, where)  # validates the low-load policy's settings
     return cfg
 
 

@@ -90,9 +90,11 @@ def _dotted(settings: dict) -> dict:
     return out
 
 
-def _check_spaces(first, cfg) -> None:
-    """ConfigError (before any training) when the two stages' envs differ in their
-    observation or action space: the second stage could not load the first's model."""
+def _check_spaces(first, cfg, key: str = "start.set", what: str = "the first stage's"
+                  ) -> None:
+    """ConfigError (before any training) when ``first``'s env (the first stage's, or the
+    low-load policy's) and the config's differ in their observation or action space: the
+    second stage could not load the first's model, the load could not pick a policy."""
     from agents.rl.build import make_vec_env
     from agents.rl.config import ConfigError
 
@@ -100,9 +102,9 @@ def _check_spaces(first, cfg) -> None:
     try:
         for name in ("observation_space", "action_space"):
             if getattr(a, name) != getattr(b, name):
-                raise ConfigError(f"start.set: the first stage's env has the {name} "
+                raise ConfigError(f"{key}: {what} env has the {name} "
                                   f"{getattr(a, name)}, the config's {getattr(b, name)}; both "
-                                  "stages must have the same spaces")
+                                  "must have the same spaces")
     finally:
         a.close()
         b.close()
@@ -111,21 +113,31 @@ def _check_spaces(first, cfg) -> None:
 def train_staged(cfg, run: Path, resume: bool = False, log: Callable[..., Any] = print,
                  extra_callbacks: Sequence[Any] = ()) -> dict:
     """Train (or continue) ``run`` as :func:`agents.rl.train.train` does, through the
-    first stage of ``cfg.start`` when it has one; returns the final summary."""
+    first stage of ``cfg.start`` when it has one, then its low-load policy
+    (:mod:`agents.rl.low_load`) when it has one; returns the run's own final summary."""
     from agents.rl.checkpoints import latest_checkpoint
+    from agents.rl.low_load import low_load_config, train_low_load
     from agents.rl.train import train
 
     first = stage_config(cfg)
+    low = low_load_config(cfg)
+    if low is not None:
+        _check_spaces(low, cfg, "low_load.set", "the low-load policy's")
     if first is None:
-        return train(cfg, run, resume=resume, log=log, extra_callbacks=extra_callbacks)
-    _check_spaces(first, cfg)
-    newest = latest_checkpoint(Path(run), cfg.normalize.obs or cfg.normalize.reward) \
-        if resume else None
-    if newest is None or newest[2] < cfg.start.timesteps:
-        log(f"first stage: {cfg.start.timesteps} timesteps with "
-            + ", ".join(f"{k}={v!r}" for k, v in _dotted(cfg.start.set).items()))
-        train(first, run, resume=resume, log=log, extra_callbacks=extra_callbacks,
-              stage="start", record=cfg)
-        log(f"second stage: the config's own settings up to {cfg.total_timesteps} timesteps")
-    return train(cfg, run, resume=True, log=log, extra_callbacks=extra_callbacks,
-                 stage="main")
+        summary = train(cfg, run, resume=resume, log=log, extra_callbacks=extra_callbacks)
+    else:
+        _check_spaces(first, cfg)
+        newest = latest_checkpoint(Path(run), cfg.normalize.obs or cfg.normalize.reward) \
+            if resume else None
+        if newest is None or newest[2] < cfg.start.timesteps:
+            log(f"first stage: {cfg.start.timesteps} timesteps with "
+                + ", ".join(f"{k}={v!r}" for k, v in _dotted(cfg.start.set).items()))
+            train(first, run, resume=resume, log=log, extra_callbacks=extra_callbacks,
+                  stage="start", record=cfg)
+            log(f"second stage: the config's own settings up to {cfg.total_timesteps} "
+                "timesteps")
+        summary = train(cfg, run, resume=True, log=log, extra_callbacks=extra_callbacks,
+                        stage="main")
+    if low is not None:
+        train_low_load(cfg, run, log=log, extra_callbacks=extra_callbacks)
+    return summary

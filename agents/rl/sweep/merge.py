@@ -75,6 +75,8 @@ def evaluate_run(run: Path, ev: dict, log: Callable[..., Any] = print) -> dict:
     key = {**ev, "model_mtime": None}
     pr = resolve_run(run, ev["model"])
     key["model_mtime"] = pr.model_path.stat().st_mtime
+    if pr.low_load is not None:  # a new low-load model is a new drive too
+        key["low_load_model_mtime"] = pr.low_load.model_path.stat().st_mtime
     if stamp.is_file():
         try:
             old = json.loads(stamp.read_text())

@@ -149,7 +149,8 @@ def _summary(run: Path) -> dict | None:
 
 
 def trial_trained(run: Path) -> bool:
-    """Whether the run trained its full timesteps (train_summary.json vs config.yaml)."""
+    """Whether the run trained its full timesteps (train_summary.json vs config.yaml), its
+    low-load policy too when it has one."""
     from agents.rl.train import read_run_config
 
     s = _summary(run)
@@ -159,8 +160,11 @@ def trial_trained(run: Path) -> bool:
         cfg = read_run_config(run)
     except Exception:
         return False
+    from agents.rl.low_load import low_load_trained
+
     return int(s.get("num_timesteps", 0)) >= cfg.total_timesteps and \
-        not (s.get("segments") or [{}])[-1].get("interrupted", False)
+        not (s.get("segments") or [{}])[-1].get("interrupted", False) and \
+        low_load_trained(run, cfg)
 
 
 def trial_done(run: Path) -> bool:
