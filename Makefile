@@ -45,7 +45,8 @@ demo: $(STAMP)
 # their evaluation against every baseline in both directions, and the analysis of the
 # learned-drive targets and of what the drives do; the results (CSV, JSON, Markdown,
 # figures) go to results/. About 70 min on 2 cores (each lifting seed trains 32 M steps,
-# about 22 min, each lowering seed 12 M, about 8 min). The lowering seeds' output goes to
+# about 22 min, each lowering seed 12 M and 6 M for its low-load policy, about 12 min).
+# The lowering seeds' output goes to
 # runs/reproduce/lower.log.
 REPRO_SEEDS ?= 0 1 2
 reproduce: $(STAMP)

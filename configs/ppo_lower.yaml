@@ -1,7 +1,8 @@
 # Full lowering run (`make reproduce` trains 3 seeds): PiezoLegs-v0 (channels), L0 drawn
 # in 0-7 N as 7 N x u**4 (load_skew 4: half the draws below 0.44 N) and observed, a
 # 12.5 us control period, a discount per load (gamma_by_load: 0.99 at 0 N, linear down to
-# 0.98 at 1 N and above), 12 M steps (~8 min on one core at ~26 k steps/s).
+# 0.98 at 1 N and above), 12 M steps (~8 min on one core at ~26 k steps/s), then a second
+# policy for the loads below 0.125 N (low_load, at the end of this file; 6 M steps).
 # The drive clock runs at 2500 Hz (32 control steps per cycle at the driver's cycle-frequency
 # cap, where the tuned trapezoid sits) and the observation is 'full' (leg tips and contact
 # forces). The policy's exported cycles replay open loop (results/), so the learned drive
@@ -62,3 +63,13 @@ policy:
   log_std_init: -1.0
 normalize: {obs: true, reward: true}
 eval: {freq: 1000000, n_episodes: 8}
+# A second policy drives the loads below 0.125 N (agents/rl/low_load.py), trained after the
+# run's own in its low_load/ directory: 6 M steps of 0-1 N alone, gamma 0.99 throughout, a
+# constant 1.5e-4 (~4 min). There it finds the faster of the two 0 N cycles, 0.996-0.998 x
+# the best engineered drive against 0.989-0.990 for the 0-7 N policy; the two cross between
+# 0.10 and 0.15 N (docs/sweeps.md, "Lowering: a policy for the lowest loads").
+low_load:
+  below: 0.125
+  timesteps: 6000000
+  set: {env.load_range: [0.0, 1.0], ppo.gamma_by_load: [[0.0, 0.99]],
+        ppo.lr_schedule: constant, ppo.learning_rate: 1.5e-4}
