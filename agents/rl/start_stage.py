@@ -111,10 +111,14 @@ def _check_spaces(first, cfg, key: str = "start.set", what: str = "the first sta
 
 
 def train_staged(cfg, run: Path, resume: bool = False, log: Callable[..., Any] = print,
-                 extra_callbacks: Sequence[Any] = ()) -> dict:
+                 extra_callbacks: Sequence[Any] = (),
+                 low_load_callbacks: Sequence[Any] = ()) -> dict:
     """Train (or continue) ``run`` as :func:`agents.rl.train.train` does, through the
     first stage of ``cfg.start`` when it has one, then its low-load policy
-    (:mod:`agents.rl.low_load`) when it has one; returns the run's own final summary."""
+    (:mod:`agents.rl.low_load`) when it has one; returns the run's own final summary.
+    ``extra_callbacks`` go to the run's own training (a sweep's evaluation reports are
+    the run's, not its low-load policy's), ``low_load_callbacks`` to the low-load
+    policy's."""
     from agents.rl.checkpoints import latest_checkpoint
     from agents.rl.low_load import low_load_config, train_low_load
     from agents.rl.train import train
@@ -139,5 +143,5 @@ def train_staged(cfg, run: Path, resume: bool = False, log: Callable[..., Any] =
         summary = train(cfg, run, resume=True, log=log, extra_callbacks=extra_callbacks,
                         stage="main")
     if low is not None:
-        train_low_load(cfg, run, log=log, extra_callbacks=extra_callbacks)
+        train_low_load(cfg, run, log=log, extra_callbacks=low_load_callbacks)
     return summary

@@ -63,17 +63,22 @@ def low_run(tmp_path_factory):
     (tmp / "tiny.yaml").write_text(yaml.safe_dump(TINY))
     cfg = from_dict(_data(tmp / "tiny.yaml", low_load=LOW))
     seen = Loads()
-    train_staged(cfg, tmp / "run", extra_callbacks=[seen], **QUIET)
+    low_seen = Loads()
+    train_staged(cfg, tmp / "run", extra_callbacks=[seen], low_load_callbacks=[low_seen],
+                 **QUIET)
     train(low_load_config(cfg), tmp / "alone", **QUIET)
-    return cfg, tmp / "run", tmp / "alone", seen.runs
+    return cfg, tmp / "run", tmp / "alone", seen.runs + low_seen.runs
 
 
 def test_the_low_load_policy_is_a_plain_run_of_its_settings(low_run):
     """The low-load policy (run/low_load/) equals, bit for bit, a run trained alone on the
     config with low_load.set applied and low_load.timesteps steps: the documented meaning.
     It trains after the run's own policy, on loads in 0-1 N only; the run's own drew
-    loads above 1 N too. Both config.yaml files record what they are."""
+    loads above 1 N too. The run's extra callbacks (a sweep's evaluation reporter) see only
+    the run's own training, the low-load callbacks only the low-load policy's. Both
+    config.yaml files record what they are."""
     cfg, run, alone, loads = low_run
+    assert len(loads) == 2
     for a, b in zip(_params(run / LOW_LOAD_DIR / "final_model.zip"),
                     _params(alone / "final_model.zip"), strict=True):
         assert torch.equal(a, b)
