@@ -119,15 +119,21 @@ def train_staged(cfg, run: Path, resume: bool = False, log: Callable[..., Any] =
     ``extra_callbacks`` go to the run's own training (a sweep's evaluation reports are
     the run's, not its low-load policy's), ``low_load_callbacks`` to the low-load
     policy's."""
-    from agents.rl.checkpoints import latest_checkpoint
+    from agents.rl.checkpoints import latest_checkpoint, read_run_config, read_summary
     from agents.rl.low_load import low_load_config, train_low_load
-    from agents.rl.train import train
+    from agents.rl.train import check_resume_changes, train
 
     first = stage_config(cfg)
     low = low_load_config(cfg)
     if low is not None:
         _check_spaces(low, cfg, "low_load.set", "the low-load policy's")
-    if first is None:
+    done = read_summary(Path(run)) if resume and low is not None else None
+    if done is not None and int(done.get("num_timesteps", 0)) >= cfg.total_timesteps and \
+            not (done.get("segments") or [{}])[-1].get("interrupted", False):
+        check_resume_changes(read_run_config(Path(run)), cfg)
+        log(f"the run's own policy is trained ({done['num_timesteps']} timesteps)")
+        summary = done
+    elif first is None:
         summary = train(cfg, run, resume=resume, log=log, extra_callbacks=extra_callbacks)
     else:
         _check_spaces(first, cfg)

@@ -4,6 +4,7 @@ to a finished run by ``--resume``, and bad sections refused before any work."""
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -140,7 +141,9 @@ def test_a_resume_adds_a_low_load_policy_to_a_finished_run(tiny_config, tmp_path
     assert read_run_config(run).low_load.below == 0.5
     assert read_run_config(run / LOW_LOAD_DIR).total_timesteps == 1024
     assert resolve_run(run).low_load is not None
-    assert "low-load policy" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "low-load policy" in out and "own policy is trained" in out
+    assert "nothing to do" not in out
 
 
 @pytest.mark.parametrize("low, key", [
@@ -166,3 +169,32 @@ def test_low_load_needs_the_observed_load_and_the_speed_task(tiny_config):
         from_dict(data)
     with pytest.raises(ConfigError, match="top-speed envs"):
         from_dict({"env_id": "PiezoLegsPosition-v0", "low_load": LOW})
+
+
+def test_a_run_stopped_in_its_low_load_training_resumes_it(tiny_config, tmp_path):
+    """Stopped (Ctrl-C) while the low-load policy trains, ``--resume`` leaves the run's own
+    policy as it was and finishes the low-load one from its checkpoint, on 0-1 N."""
+    from agents.rl.signals import Interrupted
+
+    cfg = from_dict(_data(tiny_config, low_load=LOW, checkpoint_freq=512))
+
+    class Stop(BaseCallback):
+        def _on_step(self):
+            if self.num_timesteps >= 512:
+                raise KeyboardInterrupt
+            return True
+
+    run = tmp_path / "run"
+    with pytest.raises(Interrupted):
+        train_staged(cfg, run, low_load_callbacks=[Stop()], **QUIET)
+    own = (run / "final_model.zip").read_bytes()
+    assert not low_load_trained(run, cfg) and not trial_trained(run)
+    seen = Loads()
+    train_staged(read_run_config(run), run, resume=True, extra_callbacks=[seen],
+                 low_load_callbacks=[seen], **QUIET)
+    assert (run / "final_model.zip").read_bytes() == own
+    assert len(seen.runs) == 1 and max(seen.runs[0]) <= 1.0  # the low-load one alone
+    segments = json.loads((run / LOW_LOAD_DIR / "train_summary.json").read_text())["segments"]
+    assert [s["interrupted"] for s in segments] == [True, False]  # resumed, not restarted
+    assert (run / LOW_LOAD_DIR / "logs" / "resume-1").is_dir()
+    assert low_load_trained(run, cfg) and trial_trained(run)
