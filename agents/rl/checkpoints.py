@@ -42,8 +42,9 @@ __all__ = [
     "run_artefacts",
     "save_best",
     "save_checkpoint",
-    "stats_path",
     "save_pair",
+    "stats_path",
+    "summary_complete",
     "text_writer",
     "update_summary",
 ]
@@ -210,6 +211,13 @@ def read_summary(run: Path) -> dict | None:
                          "it away to continue this run") from None
     data.setdefault("segments", [])
     return data
+
+
+def summary_complete(summary: dict | None, total_timesteps: int) -> bool:
+    """Whether a run's train_summary.json (``summary``; None: absent) says it trained
+    ``total_timesteps`` and its last segment was not interrupted."""
+    return summary is not None and int(summary.get("num_timesteps", 0)) >= total_timesteps \
+        and not (summary.get("segments") or [{}])[-1].get("interrupted", False)
 
 
 def _zip_timesteps(path: Path) -> int | None:

@@ -16,10 +16,11 @@ config.yaml records the section, so piezo-eval and the sweeps find the second po
 
 Example, the shipped lowering drive (``configs/ppo_lower.yaml``): its own policy trains on
 0-7 N; on 0-1 N alone, at gamma 0.99 and a constant learning rate, a second policy finds
-the faster of the two 0 N cycles that the first misses, and drives the loads below 0.5 N::
+the faster of the two 0 N cycles that the first misses, and drives the loads below
+0.125 N, where the two policies cross::
 
     low_load:
-      below: 0.5
+      below: 0.125
       timesteps: 6000000
       set: {env.load_range: [0.0, 1.0], ppo.gamma_by_load: [[0.0, 0.99]],
             ppo.lr_schedule: constant, ppo.learning_rate: 1.5e-4}
@@ -91,14 +92,11 @@ def low_load_config(cfg, where: str = "<config>"):
 
 def low_load_trained(run: Path, cfg) -> bool:
     """Whether ``run``'s low-load policy (if its config has one) trained all its steps."""
-    from agents.rl.checkpoints import read_summary
+    from agents.rl.checkpoints import read_summary, summary_complete
 
     low = low_load_config(cfg)
-    if low is None:
-        return True
-    s = read_summary(Path(run) / LOW_LOAD_DIR)
-    return s is not None and int(s.get("num_timesteps", 0)) >= low.total_timesteps and \
-        not (s.get("segments") or [{}])[-1].get("interrupted", False)
+    return low is None or summary_complete(read_summary(Path(run) / LOW_LOAD_DIR),
+                                           low.total_timesteps)
 
 
 def train_low_load(cfg, run: Path, log: Callable[..., Any] = print,

@@ -119,7 +119,12 @@ def train_staged(cfg, run: Path, resume: bool = False, log: Callable[..., Any] =
     ``extra_callbacks`` go to the run's own training (a sweep's evaluation reports are
     the run's, not its low-load policy's), ``low_load_callbacks`` to the low-load
     policy's."""
-    from agents.rl.checkpoints import latest_checkpoint, read_run_config, read_summary
+    from agents.rl.checkpoints import (
+        latest_checkpoint,
+        read_run_config,
+        read_summary,
+        summary_complete,
+    )
     from agents.rl.low_load import low_load_config, train_low_load
     from agents.rl.train import check_resume_changes, train
 
@@ -128,8 +133,7 @@ def train_staged(cfg, run: Path, resume: bool = False, log: Callable[..., Any] =
     if low is not None:
         _check_spaces(low, cfg, "low_load.set", "the low-load policy's")
     done = read_summary(Path(run)) if resume and low is not None else None
-    if done is not None and int(done.get("num_timesteps", 0)) >= cfg.total_timesteps and \
-            not (done.get("segments") or [{}])[-1].get("interrupted", False):
+    if summary_complete(done, cfg.total_timesteps):
         check_resume_changes(read_run_config(Path(run)), cfg)
         log(f"the run's own policy is trained ({done['num_timesteps']} timesteps)")
         summary = done

@@ -151,6 +151,8 @@ def _summary(run: Path) -> dict | None:
 def trial_trained(run: Path) -> bool:
     """Whether the run trained its full timesteps (train_summary.json vs config.yaml), its
     low-load policy too when it has one."""
+    from agents.rl.checkpoints import summary_complete
+    from agents.rl.low_load import low_load_trained
     from agents.rl.train import read_run_config
 
     s = _summary(run)
@@ -160,11 +162,7 @@ def trial_trained(run: Path) -> bool:
         cfg = read_run_config(run)
     except Exception:
         return False
-    from agents.rl.low_load import low_load_trained
-
-    return int(s.get("num_timesteps", 0)) >= cfg.total_timesteps and \
-        not (s.get("segments") or [{}])[-1].get("interrupted", False) and \
-        low_load_trained(run, cfg)
+    return summary_complete(s, cfg.total_timesteps) and low_load_trained(run, cfg)
 
 
 def trial_done(run: Path) -> bool:
