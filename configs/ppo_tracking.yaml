@@ -20,6 +20,12 @@
 #   (eval.repeat_episodes), 3 seeds: best models 0.397 / 0.317 / 0.350 (0.355 pooled,
 #   0.55 x), final models 0.338 / 0.352 / 0.327
 #   (5 epochs of 4096: best 0.393 / 0.415 / 0.412, final 0.348 / 0.400 / 0.408).
+# * A shorter discount, seed 0, piezo-eval's means over 8 dithered replicas per case
+#   (x the tuned PMD loop's 0.657 mm/s): gamma 0.99 best 0.569, final 0.550; 0.98 best 0.548,
+#   final 0.510; 0.97 best 0.517, final 0.509; 0.98 with window_weight 3 best 0.518,
+#   final 0.552; a [256, 256] net at 0.99 was behind in its evaluations at 6 M steps and
+#   was stopped. The metric's window is 5 ms (50 periods); gamma 0.97 (a 33-period
+#   horizon) is kept.
 env_id: PiezoLegsSpeed-v0
 env:
   load_range: [0.0, 6.0]
@@ -35,7 +41,7 @@ ppo:
   n_steps: 256
   batch_size: 1024
   n_epochs: 10
-  gamma: 0.99
+  gamma: 0.97
   gae_lambda: 0.95
   learning_rate: 3.0e-4
   lr_schedule: linear
