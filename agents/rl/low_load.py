@@ -49,8 +49,8 @@ def low_load_config(cfg, where: str = "<config>"):
     = ``low_load.timesteps``, no ``start`` or ``low_load`` of its own), or None when ``cfg``
     has none. ConfigError naming ``low_load.*`` for one that cannot be trained or used."""
     from agents.rl import resolve
-    from agents.rl.config import ConfigError, from_dict, set_dotted
-    from agents.rl.start_stage import _dotted
+    from agents.rl.config import ConfigError
+    from agents.rl.start_stage import derived_config
 
     lo = cfg.low_load
     if lo.below == 0 and lo.timesteps == 0 and not lo.set:
@@ -69,19 +69,8 @@ def low_load_config(cfg, where: str = "<config>"):
     if lo.timesteps < 1:
         raise ConfigError(f"{where}: key 'low_load.timesteps' = {lo.timesteps!r} is out of "
                           "range: the low-load policy needs at least 1 step of training")
-    for k in _dotted(lo.set):
-        fixed = [f for f in FIXED_IN_LOW_LOAD if k == f or k.startswith(f + ".")]
-        if fixed:
-            raise ConfigError(f"{where}: key 'low_load.set.{k}' cannot be changed for the "
-                              f"low-load policy; it must be none of "
-                              + ", ".join(FIXED_IN_LOW_LOAD))
-    data = cfg.to_dict()
-    data["start"] = {}
-    data["low_load"] = {}
-    for key, value in _dotted(lo.set).items():
-        set_dotted(data, key, value)
-    data["total_timesteps"] = lo.timesteps
-    low = from_dict(data, f"{where}: low_load.set")
+    low = derived_config(cfg, "low_load", lo.set, lo.timesteps, FIXED_IN_LOW_LOAD,
+                         "for the low-load policy", where)
     lr = resolve.env_config(low).load_range
     if not float(lr[0]) < lo.below:
         raise ConfigError(f"{where}: key 'low_load.set': the low-load policy's env.load_range "

@@ -34,7 +34,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["FIXED_IN_STAGE", "stage_config", "train_staged"]
+__all__ = ["FIXED_IN_STAGE", "derived_config", "stage_config", "train_staged"]
 
 FIXED_IN_STAGE = ("seed", "total_timesteps", "env_id", "start")
 """Keys (and key prefixes) that ``start.set`` cannot change, besides those a resume
@@ -45,7 +45,7 @@ def stage_config(cfg, where: str = "<config>"):
     """The first stage's config of ``cfg`` (its ``start.set`` applied, ``total_timesteps``
     = ``start.timesteps``, no start of its own), or None when ``cfg`` has no first stage.
     ConfigError naming ``start.*`` for a first stage that cannot be run."""
-    from agents.rl.config import FIXED_ON_RESUME, ConfigError, from_dict, set_dotted
+    from agents.rl.config import FIXED_ON_RESUME, ConfigError
 
     st = cfg.start
     if st.timesteps == 0 and not st.set:
@@ -58,19 +58,33 @@ def stage_config(cfg, where: str = "<config>"):
     if not st.set:
         raise ConfigError(f"{where}: key 'start.set' is empty: a first stage needs at least "
                           "one setting to change (or start.timesteps: 0 for none)")
-    for k in _dotted(st.set):
-        fixed = [f for f in (*FIXED_IN_STAGE, *FIXED_ON_RESUME)
-                 if k == f or k.startswith(f + ".")]
-        if fixed:
-            raise ConfigError(f"{where}: key 'start.set.{k}' cannot be changed in the first "
-                              f"stage ({fixed[0]} is the same for both stages); it must be "
-                              "none of " + ", ".join((*FIXED_IN_STAGE, *FIXED_ON_RESUME)))
+    return derived_config(cfg, "start", st.set, st.timesteps,
+                          (*FIXED_IN_STAGE, *FIXED_ON_RESUME), "in the first stage", where)
+
+
+def derived_config(cfg, section: str, settings: dict, timesteps: int, fixed: Sequence[str],
+                   what: str, where: str = "<config>"):
+    """``cfg`` with ``settings`` (``<section>.set``: dotted keys or nested section mappings)
+    applied, ``total_timesteps`` = ``timesteps`` and neither a first stage nor a low-load
+    policy of its own: the config of a first stage or of a low-load policy. ConfigError
+    naming ``<section>.set.<key>`` for a key among ``fixed`` (or below one of them), and
+    whatever :func:`agents.rl.config.from_dict` refuses in the result."""
+    from agents.rl.config import ConfigError, from_dict, set_dotted
+
+    flat = _dotted(settings)
+    for k in flat:
+        hit = [f for f in fixed if k == f or k.startswith(f + ".")]
+        if hit:
+            raise ConfigError(f"{where}: key '{section}.set.{k}' cannot be changed {what} "
+                              f"({hit[0]} is the same for both); it must be none of "
+                              + ", ".join(fixed))
     data = cfg.to_dict()
     data["start"] = {}
-    for key, value in _dotted(st.set).items():
+    data["low_load"] = {}
+    for key, value in flat.items():
         set_dotted(data, key, value)
-    data["total_timesteps"] = st.timesteps
-    return from_dict(data, f"{where}: start.set")
+    data["total_timesteps"] = timesteps
+    return from_dict(data, f"{where}: {section}.set")
 
 
 SECTIONS = ("env", "ppo", "policy", "normalize", "eval", "residual")

@@ -198,3 +198,17 @@ def test_a_run_stopped_in_its_low_load_training_resumes_it(tiny_config, tmp_path
     assert [s["interrupted"] for s in segments] == [True, False]  # resumed, not restarted
     assert (run / LOW_LOAD_DIR / "logs" / "resume-1").is_dir()
     assert low_load_trained(run, cfg) and trial_trained(run)
+
+
+def test_a_first_stage_and_a_low_load_policy_go_together(tiny_config):
+    """With both sections, neither derived config carries the other: a first stage on
+    0-0.4 N is valid although low_load.below (0.5 N) lies above its range, and the
+    low-load policy has no first stage of its own."""
+    from agents.rl.start_stage import stage_config
+
+    cfg = from_dict(_data(tiny_config, low_load=LOW, start={
+        "timesteps": 1024, "set": {"env.load_range": [0.0, 0.4]}}))
+    first = stage_config(cfg)
+    assert first.env["load_range"] == [0.0, 0.4] and first.low_load.below == 0.0
+    low = low_load_config(cfg)
+    assert low.start.timesteps == 0 and low.env["load_range"] == [0.0, 1.0]
