@@ -72,6 +72,7 @@ __all__ = [
     "BASELINE_LABELS",
     "closed_loop_task",
     "is_closed_loop",
+    "CASE_SETS",
     "cases_for",
     "learned_policy",
     "summary_of",
@@ -205,10 +206,28 @@ def learned_policy(pr: PolicyRun):
 # --------------------------------------------------------------------------- cases
 
 
+CASE_SETS = ("held-out", "tuning")
+"""The case sets piezo-eval runs (``--cases``): 'held-out', the fixed held-out sets the
+results are reported on; 'tuning', the PMD loops' tuning cases
+(:func:`agents.closedloop.tuning.tuning_cases`: other moves, other reference profiles),
+a validation set on which to choose between models and settings without looking at the
+held-out set."""
+
+
 def cases_for(task: str, loads: Sequence[float] | None = None,
-              directions: Sequence[str] = ("lift", "lower")) -> list:
-    """The held-out cases of ``task``; ``loads`` replaces the held-out loads, and
-    ``directions`` keeps the position moves of those directions."""
+              directions: Sequence[str] = ("lift", "lower"), case_set: str = "held-out"
+              ) -> list:
+    """The cases of ``task`` in ``case_set`` (:data:`CASE_SETS`); ``loads`` replaces the
+    set's loads, and ``directions`` keeps the position moves of those directions."""
+    if case_set not in CASE_SETS:
+        raise EvalError(f"--cases {case_set!r}: expected one of {', '.join(CASE_SETS)}")
+    if case_set == "tuning":
+        from agents.closedloop.tuning import TUNING_LOADS, tuning_cases
+
+        cs = tuning_cases(task, TUNING_LOADS if loads is None
+                          else tuple(float(x) for x in loads))
+        return [c for c in cs if task != "position"
+                or ("lift" if c.move > 0 else "lower") in directions]
     loads = HELD_OUT_LOADS if loads is None else tuple(float(x) for x in loads)
     if task == "position":
         cs = move_cases(HELD_OUT_MOVES, loads)
@@ -441,13 +460,14 @@ def _plain(x):
 
 def _evaluate_task(task: str, runs: list[PolicyRun], policies: dict, loads, directions,
                    plots: bool, out: Path, log: Callable[..., Any], replicas: int = 1,
-                   dither: float = DEFAULT_DITHER) -> tuple[list[dict], dict, list[Path]]:
+                   dither: float = DEFAULT_DITHER, case_set: str = "held-out"
+                   ) -> tuple[list[dict], dict, list[Path]]:
     from agents.closedloop.tuning import baseline
 
     env_id = runs[0].cfg.env_id
-    cases = cases_for(task, loads, directions)
+    cases = cases_for(task, loads, directions, case_set)
     if not cases:
-        raise EvalError(f"{task}: no held-out cases left for the directions {directions}")
+        raise EvalError(f"{task}: no {case_set} cases left for the directions {directions}")
     base_kw = _env_kwargs(runs[0])
     record = plots
     results: dict = {}
@@ -490,7 +510,8 @@ def _evaluate_task(task: str, runs: list[PolicyRun], policies: dict, loads, dire
     figures = _figures(out, task, {labels[k]: v for k, v in results.items()}, tol) \
         if plots else []
     info = {
-        "env_id": env_id, "cases": len(cases), "case_labels": [c.label for c in cases],
+        "env_id": env_id, "case_set": case_set, "cases": len(cases),
+        "case_labels": [c.label for c in cases],
         "replicas": replicas, "dither": dither if replicas > 1 else 0.0,
         "controllers": labels, "learned": learned, "baselines": baselines,
         "baseline_env_kwargs": {k: v for k, v in base_kw.items()},
@@ -504,14 +525,17 @@ def _evaluate_task(task: str, runs: list[PolicyRun], policies: dict, loads, dire
 def evaluate(runs: list[PolicyRun], out: Path, loads: Sequence[float] | None = None,
              directions: Sequence[str] | None = None, plots: bool = True,
              log: Callable[..., Any] = print, replicas: int = 1,
-             dither: float = DEFAULT_DITHER) -> dict:
+             dither: float = DEFAULT_DITHER, case_set: str = "held-out") -> dict:
     """Evaluate closed-loop runs (position and/or tracking) and the baselines of their
-    tasks on the held-out sets, each case ``replicas`` times (replica 0 undithered, the
-    others with actions dithered by +/- ``dither``); write results.csv, results.json and
-    the figures (replica 0) to ``out``; return the results.json content."""
+    tasks on the held-out sets (``case_set`` 'tuning': on the tuning cases instead, a
+    validation set), each case ``replicas`` times (replica 0 undithered, the others with
+    actions dithered by +/- ``dither``); write results.csv, results.json and the figures
+    (replica 0) to ``out``; return the results.json content."""
     t0 = time.time()
     if not runs:
         raise EvalError("no closed-loop run to evaluate")
+    if case_set not in CASE_SETS:
+        raise EvalError(f"--cases {case_set!r}: expected one of {', '.join(CASE_SETS)}")
     try:
         replicas, dither = check_replicas(replicas, dither)
     except ValueError as e:
@@ -539,7 +563,7 @@ def evaluate(runs: list[PolicyRun], out: Path, loads: Sequence[float] | None = N
         if not rs:
             continue
         r, info, figs = _evaluate_task(task, rs, policies, loads, directions, plots, out,
-                                       log, replicas, dither)
+                                       log, replicas, dither, case_set)
         rows += r
         tasks[task] = info
         figures += figs
@@ -548,6 +572,7 @@ def evaluate(runs: list[PolicyRun], out: Path, loads: Sequence[float] | None = N
         "runs": [{"name": p.name, "run": str(p.run), "task": closed_loop_task(p.cfg),
                   "model": str(p.model_path),
                   "vecnormalize": str(p.norm_path) if p.norm_path else None} for p in runs],
+        "case_set": case_set,
         "loads": list(loads) if loads is not None else list(HELD_OUT_LOADS),
         "directions": list(directions),
         "columns": COLUMNS,

@@ -358,7 +358,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="default: the runs' directions (lift without a run)")
     ap.add_argument("--seeds", type=int, default=3, help="evaluation seeds per load")
     ap.add_argument("--out", help="output directory (default RUN_DIR/eval)")
-    ap.add_argument("--model", default="best", help="best, final, latest or a model .zip")
+    ap.add_argument("--model", default=None,
+                    help="best, final, latest or a model .zip (default: the model each "
+                    "run's config names, eval.model: best unless it says final)")
     ap.add_argument("--quick-baselines", action="store_true",
                     help="tiny optimisation budget for the tuned/optimised baselines (tests)")
     ap.add_argument("--no-plots", action="store_true")
@@ -366,6 +368,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="closed-loop runs: run every held-out case K times, replicas 1.. "
                     "K-1 with actions dithered by +/- --dither, and pool the summaries "
                     "(default 1)")
+    ap.add_argument("--cases", choices=closedloop_eval.CASE_SETS, default="held-out",
+                    help="closed-loop runs: the held-out sets (default) or the PMD loops' "
+                    "tuning cases, a validation set for choosing between models")
     ap.add_argument("--dither", type=float, default=DEFAULT_DITHER,
                     help="closed-loop runs: half-width of the replicas' uniform action dither "
                     f"(action units, (0, 0.1], default {DEFAULT_DITHER:g})")
@@ -386,9 +391,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             dirs = ["lift", "lower"] if a.direction in (None, "both") else [a.direction]
             res = closedloop_eval.evaluate(runs, out, loads=loads, directions=dirs,
                                            plots=not a.no_plots, replicas=a.replicas,
-                                           dither=a.dither)
+                                           dither=a.dither, case_set=a.cases)
             print(closedloop_eval.report(res, out))
             return 0
+        if a.cases != "held-out":
+            raise EvalError(f"--cases {a.cases}: case sets apply to closed-loop runs "
+                            "(PiezoLegsPosition-v0, PiezoLegsSpeed-v0); the top-speed "
+                            "evaluation has --loads")
         if a.replicas != 1:
             raise EvalError(f"--replicas {a.replicas}: replicas apply to closed-loop runs "
                             "(PiezoLegsPosition-v0, PiezoLegsSpeed-v0); the top-speed "

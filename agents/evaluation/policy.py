@@ -72,10 +72,11 @@ def policy_for(pr: PolicyRun, load: float) -> PolicyRun:
     return pr
 
 
-def resolve_run(run: str | Path, which: str = "best", name: str = "ppo") -> PolicyRun:
+def resolve_run(run: str | Path, which: str | None = None, name: str = "ppo") -> PolicyRun:
     """The model and VecNormalize files of a run directory (``which``: best, final,
-    latest or a model .zip), and of its low-load policy when the run has one (the same
-    choice; its best model when ``which`` is a file)."""
+    latest or a model .zip; None: the model the run's config names, ``eval.model``), and
+    of its low-load policy when the run has one (the same choice; when ``which`` is a
+    file or None, the one its own config names)."""
     from agents.rl.low_load import LOW_LOAD_DIR, low_load_config
 
     pr = _resolve_one(run, which, name)
@@ -86,7 +87,7 @@ def resolve_run(run: str | Path, which: str = "best", name: str = "ppo") -> Poli
                             f"{pr.cfg.low_load.below:g} N) is not trained yet ({sub} holds "
                             f"no run); train it with: piezo-train --resume {pr.run}")
         pr.low_load = _resolve_one(sub, which if which in ("best", "final", "latest")
-                                   else "best", name)
+                                   else None, name)
         pr.low_load_below = float(pr.cfg.low_load.below)
     return pr
 
@@ -96,6 +97,8 @@ def _resolve_one(run: str | Path, which: str, name: str) -> PolicyRun:
     if not run.is_dir():
         raise EvalError(f"{run} is not a training run directory (no such folder)")
     cfg = read_run_config(run)
+    if which is None:
+        which = cfg.eval.model
     if which not in ("best", "final", "latest"):
         p = Path(which)
         if not p.is_file():

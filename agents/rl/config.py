@@ -158,6 +158,13 @@ class EvalConfig:
     seed before each one, so the task's per-episode draws (targets, reference profiles,
     load steps) repeat and the best model is chosen on equal draws, not on which draws an
     evaluation happened to get. False: each evaluation draws anew."""
+    model: Literal["best", "final"] = "best"
+    """The saved model that stands for the run wherever none is named (``piezo-eval``
+    without ``--model``): 'best', the model of the best periodic evaluation
+    (``best/best_model.zip``); 'final', the model at the end of training. Choose 'final'
+    when the late evaluations are flat within their own noise: the best of many noisy
+    evaluations is then picked on noise (its score is biased upward), while a learning
+    rate that decays to 0 leaves the final model the converged one."""
 
 
 @dataclass

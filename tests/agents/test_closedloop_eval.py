@@ -234,3 +234,39 @@ def test_eval_replicas_refused_for_the_speed_task(trained_run, tmp_path, capsys)
     assert eval_main([str(trained_run), "--out", str(out), "--replicas", "2"]) == 2
     assert "--replicas" in _err(capsys)
     assert not out.exists()
+
+
+def test_tuning_cases_are_a_set_apart_from_the_held_out_one():
+    """--cases tuning runs the PMD loops' tuning cases: the same loads, none of the
+    held-out moves or profiles; a position direction filter still applies."""
+    from agents.closedloop.tuning import TUNING_LOADS, tuning_cases
+
+    for task in ("position", "tracking"):
+        tune = cl.cases_for(task, case_set="tuning")
+        assert [c.label for c in tune] == [c.label for c in tuning_cases(task)]
+        assert not {c.label for c in tune} & {c.label for c in cl.cases_for(task)}
+        assert {c.load for c in tune} == set(TUNING_LOADS)
+    lifts = cl.cases_for("position", directions=("lift",), case_set="tuning")
+    assert lifts and all(c.move > 0 for c in lifts)
+    assert [c.load for c in cl.cases_for("tracking", [2.0], case_set="tuning")] == [2.0, 2.0]
+    with pytest.raises(cl.EvalError, match="--cases"):
+        cl.cases_for("tracking", case_set="validation")
+
+
+@needs_training
+def test_eval_tracking_run_on_the_tuning_cases(tracking_run, tmp_path):
+    out = tmp_path / "eval"
+    assert eval_main([str(tracking_run), "--out", str(out), "--loads", "0",
+                      "--cases", "tuning", "--no-plots"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    t = res["tasks"]["tracking"]
+    assert res["case_set"] == t["case_set"] == "tuning"
+    assert t["case_labels"] == [c.label for c in cl.cases_for("tracking", [0.0],
+                                                                case_set="tuning")]
+
+
+def test_eval_cases_refused_for_the_speed_task(trained_run, tmp_path, capsys):
+    out = tmp_path / "eval"
+    assert eval_main([str(trained_run), "--out", str(out), "--cases", "tuning"]) == 2
+    assert "--cases" in _err(capsys)
+    assert not out.exists()

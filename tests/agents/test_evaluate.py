@@ -197,3 +197,25 @@ def test_a_model_file_finds_the_statistics_saved_with_it(trained_run):
     best = trained_run / "best" / "best_model.zip"
     assert resolve_run(trained_run, str(best)).norm_path == \
         trained_run / "best" / "vecnormalize.pkl"
+
+
+def test_the_run_config_names_the_model_that_stands_for_it(trained_run, tmp_path):
+    """eval.model picks the model wherever none is named (piezo-eval without --model);
+    an explicit choice still wins; a value other than best or final is refused by name."""
+    import shutil
+
+    import yaml
+
+    assert resolve_run(trained_run).model_path == trained_run / "best" / "best_model.zip"
+    run = tmp_path / "run"
+    shutil.copytree(trained_run, run)
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    cfg.setdefault("eval", {})["model"] = "final"
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    pr = resolve_run(run)
+    assert pr.model_path == run / "final_model.zip"
+    assert pr.norm_path == run / "final_vecnormalize.pkl"
+    assert resolve_run(run, "best").model_path == run / "best" / "best_model.zip"
+    cfg["eval"]["model"] = "latest"
+    with pytest.raises(ValueError, match="eval.model"):
+        from_dict(cfg)
