@@ -25,7 +25,16 @@
 #   final 0.510; 0.97 best 0.517, final 0.509; 0.98 with window_weight 3 best 0.518,
 #   final 0.552; a [256, 256] net at 0.99 was behind in its evaluations at 6 M steps and
 #   was stopped. The metric's window is 5 ms (50 periods); gamma 0.97 (a 33-period
-#   horizon) is kept.
+#   horizon) was kept.
+# * The model that stands for the run (eval.model: final): the late periodic evaluations
+#   are flat within their noise, so their best picks noise (for gamma 0.96 it came at
+#   3.5 M steps). On the PMD tuning profiles (piezo-eval --cases tuning, a validation set
+#   apart from the held-out one) the final model is better in 4 of 5 runs and within
+#   0.001 mm/s in the fifth; on the held-out set in 6 of 8.
+# * gamma 0.96 against 0.97, final models, 3 seeds each, chosen on the validation set by a
+#   rule fixed beforehand: 0.303 against 0.318 mm/s, so 0.96. The held-out set ranks them
+#   the other way (0.351 = 0.534 x the loop, against 0.331 = 0.504 x); a few volatile
+#   cases decide both sets (docs/closedloop.md, "Gamma 0.96, chosen on the validation set").
 env_id: PiezoLegsSpeed-v0
 env:
   load_range: [0.0, 6.0]
@@ -41,7 +50,7 @@ ppo:
   n_steps: 256
   batch_size: 1024
   n_epochs: 10
-  gamma: 0.97
+  gamma: 0.96
   gae_lambda: 0.95
   learning_rate: 3.0e-4
   lr_schedule: linear
@@ -51,4 +60,4 @@ policy:
   activation_fn: tanh
   log_std_init: -1.0
 normalize: {obs: true, reward: true}
-eval: {freq: 500000, n_episodes: 32, repeat_episodes: true}
+eval: {freq: 500000, n_episodes: 32, repeat_episodes: true, model: final}
