@@ -214,13 +214,17 @@ a validation set on which to choose between models and settings without looking 
 held-out set."""
 
 
+def _check_case_set(case_set: str) -> None:
+    if case_set not in CASE_SETS:
+        raise EvalError(f"--cases {case_set!r}: expected one of {', '.join(CASE_SETS)}")
+
+
 def cases_for(task: str, loads: Sequence[float] | None = None,
               directions: Sequence[str] = ("lift", "lower"), case_set: str = "held-out"
               ) -> list:
     """The cases of ``task`` in ``case_set`` (:data:`CASE_SETS`); ``loads`` replaces the
     set's loads, and ``directions`` keeps the position moves of those directions."""
-    if case_set not in CASE_SETS:
-        raise EvalError(f"--cases {case_set!r}: expected one of {', '.join(CASE_SETS)}")
+    _check_case_set(case_set)
     if case_set == "tuning":
         from agents.closedloop.tuning import TUNING_LOADS, tuning_cases
 
@@ -534,8 +538,7 @@ def evaluate(runs: list[PolicyRun], out: Path, loads: Sequence[float] | None = N
     t0 = time.time()
     if not runs:
         raise EvalError("no closed-loop run to evaluate")
-    if case_set not in CASE_SETS:
-        raise EvalError(f"--cases {case_set!r}: expected one of {', '.join(CASE_SETS)}")
+    _check_case_set(case_set)
     try:
         replicas, dither = check_replicas(replicas, dither)
     except ValueError as e:
