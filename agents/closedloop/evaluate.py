@@ -141,8 +141,9 @@ def move_cases(moves: Sequence[float], loads: Sequence[float],
 def track_cases(profiles, loads: Sequence[float], step_at: float = 0.6,
                 load_max: float = 6.0) -> list[TrackCase]:
     """Every profile (levels, ramps, name) under every starting load L, the weight stepping
-    at ``step_at`` of the episode to load_max - L."""
-    return [TrackCase(tuple(lv), tuple(rp), float(ld), ((step_at, load_max - float(ld)),), nm)
+    at ``step_at`` of the episode to load_max - L (0 N for L above load_max)."""
+    return [TrackCase(tuple(lv), tuple(rp), float(ld),
+                      ((step_at, max(0.0, load_max - float(ld))),), nm)
             for ld in loads for lv, rp, nm in profiles]
 
 

@@ -51,14 +51,13 @@ from typing import Any
 
 import numpy as np
 
+from agents.closedloop import case_sets
+from agents.closedloop.case_sets import CASE_SETS
 from agents.closedloop.evaluate import (
-    HELD_OUT_LOADS,
     HELD_OUT_MOVES,
     HELD_OUT_PROFILES,
     POSITION_METRICS,
     TRACKING_METRICS,
-    TrackCase,
-    move_cases,
     summarize,
 )
 from agents.closedloop.replicas import DEFAULT_DITHER, check_replicas, run_replicas
@@ -89,11 +88,6 @@ BASELINE_LABELS = {
     "tracking": {"pmd": "PMD speed mode (tuned)"},
 }
 """The baselines of each task: controller name -> label."""
-
-TRACK_LOAD_MAX = 6.0
-"""The tracking set's load steps go from L to TRACK_LOAD_MAX - L [N] (0 N above it)."""
-TRACK_STEP_AT = 0.6
-"""Fraction of the episode at which the tracking set's load steps."""
 
 COLUMNS = {
     "controller": "'ppo' (or 'ppo:<run>' for several runs), or a baseline: 'pmd' (the tuned "
@@ -159,6 +153,40 @@ def _env_kwargs(pr: PolicyRun) -> dict:
     return resolve.env_kwargs(pr.cfg, randomize=False, load=None)
 
 
+def deterministic_rows(model) -> Callable[[np.ndarray], np.ndarray]:
+    """obs (N, D) float32 -> the model's deterministic actions (N, A), each row through its
+    own forward pass: ``model.predict(obs[i:i + 1], deterministic=True)`` row by row, bit
+    for bit. For an SB3 actor-critic policy with a Box action space (PPO's) it calls the
+    policy's layers directly, without predict's per-call checks and conversions (about
+    3 x faster per row); any other model goes through predict."""
+    import torch
+    from gymnasium import spaces
+    from stable_baselines3.common.distributions import DiagGaussianDistribution
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    pol = getattr(model, "policy", None)
+    fast = (isinstance(pol, ActorCriticPolicy) and isinstance(pol.action_space, spaces.Box)
+            and isinstance(pol.action_dist, DiagGaussianDistribution)
+            and not pol.squash_output and isinstance(pol.observation_space, spaces.Box)
+            and not pol.normalize_images)
+    if not fast:
+        return lambda o: np.concatenate([model.predict(o[i:i + 1], deterministic=True)[0]
+                                         for i in range(o.shape[0])])
+    low, high = pol.action_space.low, pol.action_space.high
+
+    def rows(o: np.ndarray) -> np.ndarray:
+        pol.set_training_mode(False)
+        x = torch.as_tensor(np.asarray(o, np.float32), device=pol.device)
+        with torch.no_grad():
+            out = [pol.action_net(pol.mlp_extractor.forward_actor(
+                pol.extract_features(x[i:i + 1], pol.pi_features_extractor)))
+                for i in range(x.shape[0])]
+        a = torch.cat(out).cpu().numpy().reshape((-1, *pol.action_space.shape))
+        return np.clip(a, low, high)
+
+    return rows
+
+
 def learned_policy(pr: PolicyRun):
     """obs (N, D) -> deterministic actions (N, 1) of the run's model, with its VecNormalize
     statistics applied to the observations (EvalError when the run normalised its
@@ -186,6 +214,8 @@ def learned_policy(pr: PolicyRun):
         raise EvalError(f"{pr.model_path}: the VecNormalize statistics the policy needs are "
                         "missing")
 
+    row_actions = deterministic_rows(model)
+
     def act(obs: np.ndarray) -> np.ndarray:
         o = np.asarray(obs, np.float32)
         if norm is not None and norm.norm_obs:
@@ -194,8 +224,7 @@ def learned_policy(pr: PolicyRun):
         # another batch size, and under stick-slip a case's closed loop can turn that into
         # a different episode; row by row, a case's result does not depend on the cases
         # evaluated beside it
-        return np.concatenate([model.predict(o[i:i + 1], deterministic=True)[0]
-                               for i in range(o.shape[0])])
+        return row_actions(o)
 
     from agents.rl.residual_env import residual_of
 
@@ -206,14 +235,6 @@ def learned_policy(pr: PolicyRun):
 # --------------------------------------------------------------------------- cases
 
 
-CASE_SETS = ("held-out", "tuning")
-"""The case sets piezo-eval runs (``--cases``): 'held-out', the fixed held-out sets the
-results are reported on; 'tuning', the PMD loops' tuning cases
-(:func:`agents.closedloop.tuning.tuning_cases`: other moves, other reference profiles),
-a validation set on which to choose between models and settings without looking at the
-held-out set."""
-
-
 def _check_case_set(case_set: str) -> None:
     if case_set not in CASE_SETS:
         raise EvalError(f"--cases {case_set!r}: expected one of {', '.join(CASE_SETS)}")
@@ -222,25 +243,13 @@ def _check_case_set(case_set: str) -> None:
 def cases_for(task: str, loads: Sequence[float] | None = None,
               directions: Sequence[str] = ("lift", "lower"), case_set: str = "held-out"
               ) -> list:
-    """The cases of ``task`` in ``case_set`` (:data:`CASE_SETS`); ``loads`` replaces the
-    set's loads, and ``directions`` keeps the position moves of those directions."""
+    """The cases of ``task`` in ``case_set`` (:data:`CASE_SETS`: 'held-out', the fixed
+    held-out sets the results are reported on; 'validation', a larger drawn set in their
+    design on which to choose between models and settings; 'tuning', the PMD loops'
+    tuning cases; :mod:`agents.closedloop.case_sets`); ``loads`` replaces the set's loads,
+    and ``directions`` keeps the position moves of those directions."""
     _check_case_set(case_set)
-    if case_set == "tuning":
-        from agents.closedloop.tuning import TUNING_LOADS, tuning_cases
-
-        cs = tuning_cases(task, TUNING_LOADS if loads is None
-                          else tuple(float(x) for x in loads))
-        return [c for c in cs if task != "position"
-                or ("lift" if c.move > 0 else "lower") in directions]
-    loads = HELD_OUT_LOADS if loads is None else tuple(float(x) for x in loads)
-    if task == "position":
-        cs = move_cases(HELD_OUT_MOVES, loads)
-        return [c for c in cs if ("lift" if c.move > 0 else "lower") in directions]
-    if task == "tracking":
-        return [TrackCase(tuple(lv), tuple(rp), ld,
-                          ((TRACK_STEP_AT, max(0.0, TRACK_LOAD_MAX - ld)),), nm)
-                for ld in loads for lv, rp, nm in HELD_OUT_PROFILES]
-    raise ValueError(f"task must be 'position' or 'tracking', got {task!r}")
+    return case_sets.cases_for(task, loads, directions, case_set)
 
 
 # --------------------------------------------------------------------------- summary
@@ -576,7 +585,7 @@ def evaluate(runs: list[PolicyRun], out: Path, loads: Sequence[float] | None = N
                   "model": str(p.model_path),
                   "vecnormalize": str(p.norm_path) if p.norm_path else None} for p in runs],
         "case_set": case_set,
-        "loads": list(loads) if loads is not None else list(HELD_OUT_LOADS),
+        "loads": list(loads) if loads is not None else list(case_sets.set_loads(case_set)),
         "directions": list(directions),
         "columns": COLUMNS,
         "rows": rows,

@@ -347,6 +347,20 @@ def _detail_from_replay(cyc: export.Cycle, rep: export.Replay, label: str) -> di
             "tip": rep.tip[sel][:, 0], "tip_t": rep.t[sel] - rep.t[sel][0]}
 
 
+def run_names(runs: Sequence[str | Path]) -> list[str]:
+    """'ppo:<name>' for each of several run directories: the directory's name, or as many
+    of its trailing path parts as make the names distinct (runs/a/seed0 and runs/b/seed0
+    are 'ppo:a/seed0' and 'ppo:b/seed0'). The same directory twice is refused."""
+    if len({Path(r).resolve() for r in runs}) < len(runs):
+        raise EvalError("a run directory is given twice")
+    parts = [Path(r).absolute().parts for r in runs]
+    for k in range(1, max(len(p) for p in parts) + 1):
+        names = ["/".join(p[-k:]) for p in parts]
+        if len(set(names)) == len(names):
+            return [f"ppo:{n}" for n in names]
+    raise AssertionError("distinct paths have distinct names")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The piezo-eval command line; returns the exit status."""
     ap = argparse.ArgumentParser(prog="piezo-eval", description=__doc__.split("\n\n")[0])
@@ -369,8 +383,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "K-1 with actions dithered by +/- --dither, and pool the summaries "
                     "(default 1)")
     ap.add_argument("--cases", choices=closedloop_eval.CASE_SETS, default="held-out",
-                    help="closed-loop runs: the held-out sets (default) or the PMD loops' "
-                    "tuning cases, a validation set for choosing between models")
+                    help="closed-loop runs: the held-out sets (default); 'validation', a "
+                    "larger drawn set in their design, for choosing between models and "
+                    "settings; or the PMD loops' tuning cases")
     ap.add_argument("--dither", type=float, default=DEFAULT_DITHER,
                     help="closed-loop runs: half-width of the replicas' uniform action dither "
                     f"(action units, (0, 0.1], default {DEFAULT_DITHER:g})")
@@ -383,8 +398,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise EvalError(f"--seeds {a.seeds}: must be an integer in [1, {MAX_SEEDS}]")
         loads = parse_loads(a.loads) if a.loads is not None else None
         many = len(a.runs) > 1
-        runs = [resolve_run(r, a.model, f"ppo:{Path(r).name}" if many else "ppo")
-                for r in a.runs]
+        names = run_names(a.runs) if many else ["ppo"]
+        runs = [resolve_run(r, a.model, nm) for r, nm in zip(a.runs, names, strict=True)]
         out = Path(a.out) if a.out else (runs[0].run / "eval" if runs else Path("runs/eval"))
         resolve.check_output_dir(out, "--out")
         if closedloop_eval.is_closed_loop(runs):  # position / tracking: the held-out sets

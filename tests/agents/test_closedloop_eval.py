@@ -8,6 +8,7 @@ import csv
 import json
 import math
 
+import numpy as np
 import pytest
 import yaml
 
@@ -198,6 +199,33 @@ def test_learned_actions_do_not_depend_on_the_batch(position_run):
 
 
 @needs_training
+def test_the_fast_row_path_is_predict_row_by_row(position_run):
+    """deterministic_rows calls the policy's layers directly; its actions equal SB3's
+    ``model.predict(row, deterministic=True)`` bit for bit, including the clip to the
+    action space (the output layer shifted so that some actions pass it)."""
+    import gymnasium as gym
+    import torch
+
+    from agents.evaluation.policy import resolve_run
+    from agents.rl.checkpoints import load_model
+
+    pr = resolve_run(position_run, "final")
+    model = load_model(pr.model_path, device="cpu")
+    space = gym.make(pr.cfg.env_id, **cl._env_kwargs(pr)).observation_space
+    obs = np.random.default_rng(0).normal(0.0, 30.0, (64, space.shape[0])).astype(np.float32)
+    rows = cl.deterministic_rows(model)
+    for shift in (0.0, 1.0):  # the briefly trained net's actions, then shifted past +1
+        with torch.no_grad():
+            model.policy.action_net.bias += shift
+        fast = rows(obs)
+        ref = np.concatenate([model.predict(obs[i:i + 1], deterministic=True)[0]
+                              for i in range(64)])
+        assert fast.dtype == ref.dtype and fast.shape == ref.shape == (64, 1)
+        np.testing.assert_array_equal(fast, ref)
+    assert np.any(ref == 1.0) and np.any(ref < 1.0)  # the clip was exercised
+
+
+@needs_training
 def test_eval_replicas_pool_dithered_runs(position_run, tmp_path, capsys):
     """--replicas 2: every case twice (replica 0 and one dithered copy), the rows tagged
     with their replica and replica 0 the same as an evaluation without replicas."""
@@ -250,7 +278,41 @@ def test_tuning_cases_are_a_set_apart_from_the_held_out_one():
     assert lifts and all(c.move > 0 for c in lifts)
     assert [c.load for c in cl.cases_for("tracking", [2.0], case_set="tuning")] == [2.0, 2.0]
     with pytest.raises(cl.EvalError, match="--cases"):
-        cl.cases_for("tracking", case_set="validation")
+        cl.cases_for("tracking", case_set="test")
+
+
+def test_the_validation_set_is_drawn_in_the_held_out_design_but_apart_from_it():
+    """--cases validation: moves within the held-out sizes' range (one per stratum of the
+    log range), profiles within the held-out levels' magnitudes, every load of 0-6 N at
+    1 N, the held-out load-step rule (L -> 6 N - L at 60 %); the same draw every time, and
+    no case of the held-out or the tuning set."""
+    from agents.closedloop import case_sets as cs
+    from agents.closedloop.evaluate import HELD_OUT_MOVES, HELD_OUT_PROFILES
+
+    for task in ("position", "tracking"):
+        val = cl.cases_for(task, case_set="validation")
+        assert val == cl.cases_for(task, case_set="validation")  # one fixed draw
+        others = {c.label for s in ("held-out", "tuning") for c in cl.cases_for(task, case_set=s)}
+        assert not {c.label for c in val} & others
+        assert sorted({c.load for c in val}) == list(cs.VALIDATION_LOADS) == [0, 1, 2, 3, 4, 5, 6]
+    moves = cs.validation_moves()
+    assert len(moves) == cs.VALIDATION_MOVES
+    lo, hi = np.log(min(HELD_OUT_MOVES)), np.log(max(HELD_OUT_MOVES))
+    u = (np.log(moves) - lo) / (hi - lo) * len(moves)
+    assert np.array_equal(np.floor(u), np.arange(len(moves)))  # one per stratum
+    held_mags = [abs(v) for lv, _, _ in HELD_OUT_PROFILES for v in lv]
+    for levels, ramps, _name in cs.validation_profiles():
+        assert len(levels) == len(ramps) == 4
+        assert all(min(held_mags) <= abs(v) <= max(held_mags) for v in levels)
+    track = cl.cases_for("tracking", case_set="validation")
+    assert len(track) == cs.VALIDATION_PROFILES * len(cs.VALIDATION_LOADS)
+    assert all(c.load_steps == ((0.6, 6.0 - c.load),) for c in track)
+    pos = cl.cases_for("position", directions=("lower",), case_set="validation")
+    assert len(pos) == cs.VALIDATION_MOVES * len(cs.VALIDATION_LOADS)
+    assert all(c.move < 0 for c in pos)
+    assert {c.load for c in cl.cases_for("tracking", [2.5], case_set="validation")} == {2.5}
+    with pytest.raises(ValueError, match="case_set"):
+        cs.cases_for("tracking", [1.0], case_set="test")
 
 
 @needs_training

@@ -219,3 +219,16 @@ def test_the_run_config_names_the_model_that_stands_for_it(trained_run, tmp_path
     cfg["eval"]["model"] = "latest"
     with pytest.raises(ValueError, match="eval.model"):
         from_dict(cfg)
+
+
+def test_several_runs_get_distinct_names(tmp_path):
+    """Runs of the same directory name under different parents (seed0 of two studies) are
+    told apart by their parents; a directory given twice is refused."""
+    from agents.evaluation.evaluate import run_names
+
+    a, b, c = tmp_path / "g096" / "seed0", tmp_path / "g097" / "seed0", tmp_path / "seed1"
+    assert run_names([a, c]) == ["ppo:seed0", "ppo:seed1"]
+    assert run_names([a, b, c]) == ["ppo:g096/seed0", "ppo:g097/seed0",
+                                    f"ppo:{tmp_path.name}/seed1"]
+    with pytest.raises(EvalError, match="twice"):
+        run_names([a, tmp_path / "g096" / ".." / "g096" / "seed0"])
