@@ -86,6 +86,8 @@ def test_fixed_target_and_load_for_evaluation():
     ({"observe_log_error": 1}, "observe_log_error"),
     ({"progress_weight": -1.0}, "progress_weight"),
     ({"progress_weight": float("inf")}, "progress_weight"),
+    ({"error_clip": 0.0}, "error_clip"),
+    ({"error_clip": 2.0}, "error_clip"),
     ({"no_such": 1}, "no_such"),
 ])
 def test_bad_options_raise_naming_the_field(options, field):
@@ -249,6 +251,29 @@ def test_log_error_observation():
     from piezo_env.tasks.position import _log_error
 
     assert _log_error(k)[0] == pytest.approx(math.log10(2.0))
+
+
+def test_error_clip_saturates_the_observed_error_only():
+    """error_clip saturates the linear error entry at +/- the clip (in um) and sets its
+    bounds; the log-scaled error, the reward and the metrics keep the true error. 50 um
+    from the target with a 20 um clip: the entry reads 20, the log error
+    log10(1 + 50 um / 10 nm)."""
+    opts = {"target": 5e-5, "observe_log_error": True}
+    clipped = gym.make(ID, load=0.0, task_options={**opts, "error_clip": 2e-5})
+    plain = gym.make(ID, load=0.0, task_options=opts)
+    assert clipped.observation_space.high[0] == pytest.approx(20.0)
+    assert clipped.observation_space.low[0] == pytest.approx(-20.0)
+    oc, _ = clipped.reset(seed=0)
+    op, _ = plain.reset(seed=0)
+    assert oc[0] == pytest.approx(20.0)
+    assert op[0] == pytest.approx(50.0, rel=1e-3)
+    assert oc[1] == op[1] == pytest.approx(math.log10(1 + 5e-5 / 1e-8), rel=1e-4)
+    a = np.array([0.9], np.float32)
+    _, rc, *_, ic = clipped.step(a)
+    _, rp, *_, ip = plain.step(a)
+    assert rc == rp and ic["error_m"] == ip["error_m"]
+    far = gym.make(ID, load=0.0, task_options={"target": -5e-5, "error_clip": 2e-5})
+    assert far.reset(seed=0)[0][0] == pytest.approx(-20.0)
 
 
 def test_phase_observation():

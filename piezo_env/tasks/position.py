@@ -77,6 +77,12 @@ class PositionOptions:
     """Also observe the error on a log scale, sign(e) log10(1 + |e| / tolerance) [-]
     (after the linear error): it resolves nanometres near the target where the linear
     error in um, normalised over moves of up to 200 um, does not."""
+    error_clip: float | None = None
+    """Saturate the observed linear error at +/- error_clip [m], (0, 1]; None: unclipped.
+    Beyond a few tens of um the best action no longer depends on the distance (walk at
+    the largest rate), so a clip keeps the largest moves' errors inside the input range
+    the policy learns on, while the log-scaled error (``observe_log_error``) still tells
+    the distances apart. The reward and the metrics use the true error."""
 
     def __post_init__(self):
         lo = check_number("target_min", self.target_min, 0.0, 1.0, "m", low_open=True)
@@ -88,6 +94,8 @@ class PositionOptions:
         check_number("tolerance_bonus", self.tolerance_bonus, 0.0, 1e6)
         check_number("progress_weight", self.progress_weight, 0.0, 1e9, "1/m")
         check_flag("observe_log_error", self.observe_log_error)
+        if self.error_clip is not None:
+            check_number("error_clip", self.error_clip, 0.0, 1.0, "m", low_open=True)
 
 
 def check_flag(name: str, value) -> bool:
@@ -209,6 +217,9 @@ class PositionTask(Task):
         spec = [
             ObsField("position_error_um", "um", -x, x, _error_um),
         ]
+        if self.options.error_clip is not None:  # (the observation saturates at the bounds)
+            ec = self.options.error_clip * 1e6
+            spec[0] = ObsField("position_error_um", "um", -min(x, ec), min(x, ec), _error_um)
         if self.options.observe_log_error:
             lg = math.log10(1.0 + 1.0 / self.options.tolerance)  # a metre of error
             spec.append(ObsField("log_error", "-", -lg, lg, _log_error))
