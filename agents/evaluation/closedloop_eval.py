@@ -61,7 +61,7 @@ from agents.closedloop.evaluate import (
     summarize,
 )
 from agents.closedloop.replicas import DEFAULT_DITHER, check_replicas, run_replicas
-from agents.evaluation.policy import EvalError, PolicyRun
+from agents.evaluation.policy import EvalError, PolicyRun, deterministic_rows
 from agents.evaluation.tables import json_value
 from agents.rl import resolve
 
@@ -151,40 +151,6 @@ def _env_kwargs(pr: PolicyRun) -> dict:
     """The run's env keywords for the evaluation: its own env, the nominal motor (no
     randomisation), no fixed load (each case sets its load)."""
     return resolve.env_kwargs(pr.cfg, randomize=False, load=None)
-
-
-def deterministic_rows(model) -> Callable[[np.ndarray], np.ndarray]:
-    """obs (N, D) float32 -> the model's deterministic actions (N, A), each row through its
-    own forward pass: ``model.predict(obs[i:i + 1], deterministic=True)`` row by row, bit
-    for bit. For an SB3 actor-critic policy with a Box action space (PPO's) it calls the
-    policy's layers directly, without predict's per-call checks and conversions (about
-    3 x faster per row); any other model goes through predict."""
-    import torch
-    from gymnasium import spaces
-    from stable_baselines3.common.distributions import DiagGaussianDistribution
-    from stable_baselines3.common.policies import ActorCriticPolicy
-
-    pol = getattr(model, "policy", None)
-    fast = (isinstance(pol, ActorCriticPolicy) and isinstance(pol.action_space, spaces.Box)
-            and isinstance(pol.action_dist, DiagGaussianDistribution)
-            and not pol.squash_output and isinstance(pol.observation_space, spaces.Box)
-            and not pol.normalize_images)
-    if not fast:
-        return lambda o: np.concatenate([model.predict(o[i:i + 1], deterministic=True)[0]
-                                         for i in range(o.shape[0])])
-    low, high = pol.action_space.low, pol.action_space.high
-
-    def rows(o: np.ndarray) -> np.ndarray:
-        pol.set_training_mode(False)
-        x = torch.as_tensor(np.asarray(o, np.float32), device=pol.device)
-        with torch.no_grad():
-            out = [pol.action_net(pol.mlp_extractor.forward_actor(
-                pol.extract_features(x[i:i + 1], pol.pi_features_extractor)))
-                for i in range(x.shape[0])]
-        a = torch.cat(out).cpu().numpy().reshape((-1, *pol.action_space.shape))
-        return np.clip(a, low, high)
-
-    return rows
 
 
 def learned_policy(pr: PolicyRun):

@@ -206,14 +206,14 @@ def test_the_fast_row_path_is_predict_row_by_row(position_run):
     import gymnasium as gym
     import torch
 
-    from agents.evaluation.policy import resolve_run
+    from agents.evaluation.policy import deterministic_rows, resolve_run
     from agents.rl.checkpoints import load_model
 
     pr = resolve_run(position_run, "final")
     model = load_model(pr.model_path, device="cpu")
     space = gym.make(pr.cfg.env_id, **cl._env_kwargs(pr)).observation_space
     obs = np.random.default_rng(0).normal(0.0, 30.0, (64, space.shape[0])).astype(np.float32)
-    rows = cl.deterministic_rows(model)
+    rows = deterministic_rows(model)
     for shift in (0.0, 1.0):  # the briefly trained net's actions, then shifted past +1
         with torch.no_grad():
             model.policy.action_net.bias += shift
