@@ -25,6 +25,10 @@
 #   and a few 200 um moves stall. 6 M steps: 18 of 32 (median 16.3 ms).
 # * with the progress term (progress_weight 1e5 / 1e6 per m, 3 M steps): 12 / 17 of 32,
 #   no better within one seed's spread; not kept.
+# * error_clip 20 um (the observed linear error saturated, task_options error_clip), 3 seeds,
+#   3 M steps, on the validation set (piezo-eval --cases validation, 2 replicas): settled
+#   0.463 pooled against 0.482 for this config; the largest moves now start (133 um: 0.44
+#   settled against 0.26), but it holds even less at 3-6 N; not kept (docs/closedloop.md).
 env_id: PiezoLegsPosition-v0
 env:
   load_range: [0.0, 6.0]

@@ -1,7 +1,7 @@
 # PPO on PiezoLegsSpeed-v0 (`make reproduce-closedloop` trains seeds 0, 1 and 2): follow a
 # speed reference of 4 segments (steps and ramps, 0.05-10 mm/s either way) under a weight
-# (0-6 N, observed) that steps once per episode; one microstep-rate action every 100 us,
-# 1000 steps per episode. 12 M steps: ~20 min per seed on one core.
+# (0-6 N, Beta(1/2, 1/2) draws, observed) that steps once per episode; one microstep-rate
+# action every 100 us, 1000 steps per episode. 12 M steps: ~20 min per seed on one core.
 # How these settings were found (held-out RMS error after changes; tuned PMD loop 0.645
 # mm/s):
 # * The task's defaults, 1.5 M steps (the earlier config): 0.627 mm/s (0.97 x). The eval
@@ -35,9 +35,16 @@
 #   rule fixed beforehand: 0.303 against 0.318 mm/s, so 0.96. The held-out set ranks them
 #   the other way (0.351 = 0.534 x the loop, against 0.331 = 0.504 x); a few volatile
 #   cases decide both sets (docs/closedloop.md, "Gamma 0.96, chosen on the validation set").
+# * Loads drawn U-shaped (load_beta [0.5, 0.5]: the start and the stepped-to weight each
+#   Beta(1/2, 1/2) over 0-6 N, so 11 % of the load steps exceed 5 N against 3 % uniform; the
+#   evaluation sets step from L to 6 N - L), 3 seeds, final models, on the validation set
+#   (piezo-eval --cases validation, 56 drawn cases, 8 replicas), rule fixed beforehand
+#   (the lower pooled mean is shipped): 0.199 / 0.204 / 0.204 mm/s, 0.202 pooled, against
+#   0.206 / 0.207 / 0.210, 0.207 uniform (gamma 0.97: 0.208); kept.
 env_id: PiezoLegsSpeed-v0
 env:
   load_range: [0.0, 6.0]
+  load_beta: [0.5, 0.5]
   observe_load: true
   task_options: {observe_window: true, error_floor: 0.01}
 n_envs: 64
