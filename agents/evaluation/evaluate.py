@@ -398,7 +398,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise EvalError(f"--seeds {a.seeds}: must be an integer in [1, {MAX_SEEDS}]")
         loads = parse_loads(a.loads) if a.loads is not None else None
         many = len(a.runs) > 1
-        names = run_names(a.runs) if many else ["ppo"]
+        names = run_names(a.runs) if many else ["ppo"] * len(a.runs)
         runs = [resolve_run(r, a.model, nm) for r, nm in zip(a.runs, names, strict=True)]
         out = Path(a.out) if a.out else (runs[0].run / "eval" if runs else Path("runs/eval"))
         resolve.check_output_dir(out, "--out")
