@@ -132,7 +132,7 @@ def deterministic_rows(model) -> Callable[[np.ndarray], np.ndarray]:
     import torch
     from gymnasium import spaces
     from stable_baselines3.common.distributions import DiagGaussianDistribution
-    from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 
     pol = getattr(model, "policy", None)
     fast = (isinstance(pol, ActorCriticPolicy) and isinstance(pol.action_space, spaces.Box)
@@ -148,9 +148,9 @@ def deterministic_rows(model) -> Callable[[np.ndarray], np.ndarray]:
         pol.set_training_mode(False)
         x = torch.as_tensor(np.asarray(o, np.float32), device=pol.device)
         with torch.no_grad():
-            out = [pol.action_net(pol.mlp_extractor.forward_actor(
-                pol.extract_features(x[i:i + 1], pol.pi_features_extractor)))
-                for i in range(x.shape[0])]
+            # get_distribution's path: the actor's features, its latent, the mean action
+            out = [pol.action_net(pol.mlp_extractor.forward_actor(BasePolicy.extract_features(
+                pol, x[i:i + 1], pol.pi_features_extractor))) for i in range(x.shape[0])]
         a = torch.cat(out).cpu().numpy().reshape((-1, *pol.action_space.shape))
         return np.clip(a, low, high)
 

@@ -332,3 +332,19 @@ def test_eval_cases_refused_for_the_speed_task(trained_run, tmp_path, capsys):
     assert eval_main([str(trained_run), "--out", str(out), "--cases", "tuning"]) == 2
     assert "--cases" in _err(capsys)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_the_fast_row_path_with_either_features_extractor(shared):
+    """The same bit-for-bit equality with predict for a freshly built PPO on a Box env,
+    with the actor's features extractor shared with the critic or its own."""
+    from stable_baselines3 import PPO
+
+    from agents.evaluation.policy import deterministic_rows
+
+    model = PPO("MlpPolicy", "Pendulum-v1", n_steps=64, seed=0, device="cpu",
+                policy_kwargs={"share_features_extractor": shared, "log_std_init": -1.0})
+    obs = np.random.default_rng(1).normal(0.0, 3.0, (16, 3)).astype(np.float32)
+    ref = np.concatenate([model.predict(obs[i:i + 1], deterministic=True)[0]
+                          for i in range(16)])
+    np.testing.assert_array_equal(deterministic_rows(model)(obs), ref)
