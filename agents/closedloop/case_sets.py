@@ -15,8 +15,8 @@
   held-out set's 8 (or 32) cases cannot.
 * ``tuning``: the PMD loops' tuning cases (:func:`agents.closedloop.tuning.tuning_cases`).
 
-A tracking case's weight steps from L to :data:`TRACK_LOAD_MAX` - L (0 N above it) at
-:data:`TRACK_STEP_AT` of the episode in every set.
+A tracking case's weight steps from L to 6 N - L (0 N above it) at 60 % of the episode in
+every set (:func:`~agents.closedloop.evaluate.track_cases`).
 """
 
 from __future__ import annotations
@@ -37,8 +37,6 @@ from .evaluate import (
 
 __all__ = [
     "CASE_SETS",
-    "TRACK_LOAD_MAX",
-    "TRACK_STEP_AT",
     "VALIDATION_LOADS",
     "VALIDATION_MOVES",
     "VALIDATION_PROFILES",
@@ -51,11 +49,6 @@ __all__ = [
 
 CASE_SETS = ("held-out", "validation", "tuning")
 """The case sets, in the order ``piezo-eval --cases`` lists them."""
-
-TRACK_LOAD_MAX = 6.0
-"""A tracking case's weight steps from L to TRACK_LOAD_MAX - L [N] (0 N above it)."""
-TRACK_STEP_AT = 0.6
-"""Fraction of the episode at which a tracking case's weight steps."""
 
 VALIDATION_SEED = 20261217
 """Seed of the validation set's one draw (fixed: the set is the same in every run)."""
@@ -77,12 +70,10 @@ def _rng(stream: int) -> np.random.Generator:
 def validation_moves(n: int = VALIDATION_MOVES) -> tuple[float, ...]:
     """``n`` move sizes [m] over the held-out sizes' range, ascending: one log-uniform draw
     in each of ``n`` equal parts of the log range (stratified, so that the sizes spread over
-    the range); none is a held-out size."""
+    the range)."""
     lo, hi = math.log(min(HELD_OUT_MOVES)), math.log(max(HELD_OUT_MOVES))
     u = (np.arange(n) + _rng(0).random(n)) / n
     moves = np.exp(lo + (hi - lo) * u)
-    if set(moves.tolist()) & set(HELD_OUT_MOVES):
-        raise AssertionError("a validation move coincides with a held-out move")
     return tuple(float(m) for m in moves)
 
 
@@ -99,13 +90,7 @@ def validation_profiles(n: int = VALIDATION_PROFILES, segments: int = 4) -> tupl
         ramps = rng.random(segments) < 0.5
         out.append((tuple(float(x) for x in signs * mags),
                     tuple(bool(r) for r in ramps), f"V{k + 1}"))
-    if {p[0] for p in out} & {p[0] for p in HELD_OUT_PROFILES}:
-        raise AssertionError("a validation profile coincides with a held-out profile")
     return tuple(out)
-
-
-def _track(profiles, loads) -> list:
-    return track_cases(profiles, loads, TRACK_STEP_AT, TRACK_LOAD_MAX)
 
 
 def set_loads(case_set: str) -> tuple[float, ...]:
@@ -134,14 +119,13 @@ def cases_for(task: str, loads: Sequence[float] | None = None,
     if task not in ("position", "tracking"):
         raise ValueError(f"task must be 'position' or 'tracking', got {task!r}")
     if case_set == "tuning":
-        from .tuning import TUNING_MOVES, TUNING_PROFILES
+        from .tuning import tuning_cases
 
-        cs = move_cases(TUNING_MOVES, lds) if task == "position" else _track(
-            TUNING_PROFILES, lds)
+        cs = tuning_cases(task, lds)
     elif task == "position":
         cs = move_cases(HELD_OUT_MOVES if case_set == "held-out" else validation_moves(), lds)
     else:
-        cs = _track(HELD_OUT_PROFILES if case_set == "held-out" else validation_profiles(),
-                    lds)
+        cs = track_cases(
+            HELD_OUT_PROFILES if case_set == "held-out" else validation_profiles(), lds)
     return [c for c in cs if not isinstance(c, MoveCase)
             or ("lift" if c.move > 0 else "lower") in directions]
