@@ -84,6 +84,7 @@ def test_fixed_target_and_load_for_evaluation():
     ({"error_weight": -1.0}, "error_weight"),
     ({"tolerance_bonus": "1"}, "tolerance_bonus"),
     ({"observe_log_error": 1}, "observe_log_error"),
+    ({"observe_log_velocity": "yes"}, "observe_log_velocity"),
     ({"progress_weight": -1.0}, "progress_weight"),
     ({"progress_weight": float("inf")}, "progress_weight"),
     ({"error_clip": 0.0}, "error_clip"),
@@ -251,6 +252,36 @@ def test_log_error_observation():
     from piezo_env.tasks.position import _log_error
 
     assert _log_error(k)[0] == pytest.approx(math.log10(2.0))
+
+
+def test_log_velocity_observation():
+    """observe_log_velocity adds sign(v) log10(1 + |v| / 1e-5 m/s) right after the linear
+    velocity (closed form on the encoder's velocity estimate, rtol 1e-6, float32), with the
+    velocity bound's log as its bound; one count of 1.22 nm per 100 us period reads
+    log10(1 + 1.22) = 0.346, and the PMD loop still finds its entries by name."""
+    from piezo_env.tasks.position import LOG_VELOCITY_SCALE, _log_velocity
+
+    opts = {"target": 1e-5, "observe_log_error": True, "observe_log_velocity": True}
+    env = gym.make(ID, load=2.0, task_options=opts)
+    core = env.unwrapped.core
+    names = core.task.observation_names
+    assert names[:5] == ("position_error_um", "log_error", "velocity_mm_s", "log_velocity",
+                         "prev_action")
+    assert env.observation_space.high[3] == pytest.approx(
+        math.log10(1 + 1e5 * 1e-3 / LOG_VELOCITY_SCALE))
+    env.reset(seed=0)
+    for a in (0.9, 0.9, -0.7, 0.0):
+        obs, *_ = env.step(np.array([a], np.float32))
+        v = core.v_meas[0]
+        assert obs[2] == pytest.approx(v * 1e3, rel=1e-6)
+        assert obs[3] == pytest.approx(math.copysign(math.log10(1 + abs(v) / 1e-5), v),
+                                       rel=1e-6, abs=1e-7)
+    core.v_meas[:] = -1.22e-9 / 1e-4
+    assert _log_velocity(core)[0] == pytest.approx(-math.log10(2.22))
+    from agents.closedloop.pmd import PMDController
+
+    pmd = PMDController.from_env(env)
+    assert pmd.observation_names[pmd._index["velocity"]] == "velocity_mm_s"
 
 
 def test_error_clip_saturates_the_observed_error_only():

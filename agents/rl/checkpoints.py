@@ -51,8 +51,10 @@ __all__ = [
 
 SUMMARY_FILE = "train_summary.json"
 BEST_FILE = "best.json"
-RUN_ARTEFACTS = (CONFIG_FILE, SUMMARY_FILE, "final_model.zip", "final_vecnormalize.pkl",
-                 "logs", "eval", "checkpoints", "best", "low_load")
+IMITATION_FILE = "imitation.json"
+"""What the behaviour cloning before PPO did (``imitate``): samples, losses, seconds."""
+RUN_ARTEFACTS = (CONFIG_FILE, SUMMARY_FILE, IMITATION_FILE, "final_model.zip",
+                 "final_vecnormalize.pkl", "logs", "eval", "checkpoints", "best", "low_load")
 """Files and folders of a run directory; a fresh run refuses a folder holding any."""
 
 

@@ -43,8 +43,11 @@ DEVICES = ("auto", "cpu", "cuda", "mps")
 
 
 FIXED_ON_RESUME = ("policy.net_arch", "policy.vf_arch", "policy.activation_fn",
-                   "policy.log_std_init", "policy.ortho_init", "ppo.use_sde", "normalize.obs")
-"""Keys a resume cannot apply: the saved network and its inputs fix them."""
+                   "policy.log_std_init", "policy.ortho_init", "ppo.use_sde", "normalize.obs",
+                   "imitate.baseline", "imitate.timesteps", "imitate.epochs",
+                   "imitate.batch_size", "imitate.learning_rate")
+"""Keys a resume cannot apply: the saved network and its inputs fix them (and the
+behaviour cloning that started it)."""
 
 RESIDUAL_TASKS = {"PiezoLegsPosition-v0": "position", "PiezoLegsSpeed-v0": "tracking"}
 """The env ids a residual baseline exists for -> their task name."""
@@ -186,6 +189,30 @@ class ResidualConfig:
 
 
 @dataclass
+class ImitateConfig:
+    """Behaviour cloning before PPO (closed-loop tasks; :mod:`agents.rl.imitate`). A fresh
+    run first rolls the baseline controller out on the training envs for ``timesteps``
+    env steps and fits the policy's mean action to the baseline's actions (mean squared
+    error), then trains with PPO from that policy. The rollouts also set the
+    VecNormalize statistics. They are env steps on top of ``total_timesteps``."""
+
+    baseline: Literal["none", "pmd"] = "none"
+    """'none': no imitation; 'pmd': the PMD loop of the task (target mode on
+    PiezoLegsPosition-v0, speed mode on PiezoLegsSpeed-v0)."""
+    gains: dict[str, Any] = field(default_factory=dict)
+    """The baseline's gains (as ``residual.gains``); empty: the stored tuned gains,
+    written in here when the run starts."""
+    timesteps: int = 1_000_000
+    """Env steps of baseline rollouts, summed over the envs, >= n_envs."""
+    epochs: int = 40
+    """Passes over the rollouts, [1, 1000]."""
+    batch_size: int = 4096
+    """Samples per gradient step, >= 1."""
+    learning_rate: float = 1e-3
+    """Adam step size of the fit, (0, 1]."""
+
+
+@dataclass
 class StartConfig:
     """A first stage of the run on other settings (a curriculum of two stages): the first
     ``timesteps`` steps train with the ``set`` overrides applied, then the run continues
@@ -255,6 +282,8 @@ class TrainConfig:
     """Periodic evaluation."""
     residual: ResidualConfig = field(default_factory=ResidualConfig)
     """A baseline controller the policy corrects (closed-loop tasks; default: none)."""
+    imitate: ImitateConfig = field(default_factory=ImitateConfig)
+    """Behaviour cloning of a baseline controller before PPO (default: none)."""
     start: StartConfig = field(default_factory=StartConfig)
     """A first training stage on other settings (default: none)."""
     low_load: LowLoadConfig = field(default_factory=LowLoadConfig)
@@ -507,16 +536,29 @@ def _check_ranges(cfg: TrainConfig, where: str) -> None:
     need("residual.baseline", r.baseline == "none" or cfg.env_id in RESIDUAL_TASKS,
          "'none' for env_id " + repr(cfg.env_id) + " ('pmd' needs one of "
          + ", ".join(RESIDUAL_TASKS) + ")")
-    if r.gains and r.baseline == "none":
-        raise ConfigError(f"{where}: key 'residual.gains' is set but residual.baseline is "
-                          "'none': there is no baseline to take them")
-    if r.gains:
-        from agents.closedloop.residual import baseline_gains
+    im = cfg.imitate
+    need("imitate.baseline", im.baseline == "none" or cfg.env_id in RESIDUAL_TASKS,
+         "'none' for env_id " + repr(cfg.env_id) + " ('pmd' needs one of "
+         + ", ".join(RESIDUAL_TASKS) + ")")
+    need("imitate.baseline", im.baseline == "none" or r.baseline == "none",
+         "'none' when residual.baseline is set (a residual policy starts as its baseline)")
+    need("imitate.timesteps", im.timesteps >= cfg.n_envs, f"an integer >= n_envs = {cfg.n_envs}")
+    need("imitate.epochs", 1 <= im.epochs <= 1000, "an integer in [1, 1000]")
+    need("imitate.batch_size", im.batch_size >= 1, "an integer >= 1")
+    need("imitate.learning_rate", finite(im.learning_rate) and 0 < im.learning_rate <= 1,
+         "in (0, 1]")
+    for sec in ("residual", "imitate"):
+        sc = getattr(cfg, sec)
+        if sc.gains and sc.baseline == "none":
+            raise ConfigError(f"{where}: key '{sec}.gains' is set but {sec}.baseline is "
+                              "'none': there is no baseline to take them")
+        if sc.gains:
+            from agents.closedloop.residual import baseline_gains
 
-        try:
-            baseline_gains(RESIDUAL_TASKS[cfg.env_id], r.gains)
-        except (TypeError, ValueError) as err:
-            raise ConfigError(f"{where}: key 'residual.gains': {err}") from None
+            try:
+                baseline_gains(RESIDUAL_TASKS[cfg.env_id], sc.gains)
+            except (TypeError, ValueError) as err:
+                raise ConfigError(f"{where}: key '{sec}.gains': {err}") from None
 
 
 def from_dict(data: dict, where: str = "<config>") -> TrainConfig:

@@ -25,15 +25,18 @@ def residual_of(cfg: TrainConfig, correction=None) -> Residual | None:
 
 
 def with_baseline_gains(cfg: TrainConfig) -> TrainConfig:
-    """``cfg`` with the stored tuned gains written into ``residual.gains`` when the config
-    names a baseline but no gains (the run's config.yaml then holds the loop it trains on)."""
+    """``cfg`` with the stored tuned gains written into ``residual.gains`` and
+    ``imitate.gains`` where the section names a baseline but no gains (the run's
+    config.yaml then holds the loop it trains on or imitates)."""
     import dataclasses
 
-    r = cfg.residual
-    if r.baseline == "none" or r.gains:
-        return cfg
-    gains = baseline_controller(RESIDUAL_TASKS[cfg.env_id]).gains.to_dict()
-    return dataclasses.replace(cfg, residual=dataclasses.replace(r, gains=gains))
+    for sec in ("residual", "imitate"):
+        r = getattr(cfg, sec)
+        if r.baseline == "none" or r.gains:
+            continue
+        gains = baseline_controller(RESIDUAL_TASKS[cfg.env_id]).gains.to_dict()
+        cfg = dataclasses.replace(cfg, **{sec: dataclasses.replace(r, gains=gains)})
+    return cfg
 
 
 class ResidualVecEnv(VecEnvWrapper):

@@ -14,6 +14,7 @@ Run directory (``--out``, default ``runs/<config name>``)::
     best/best.json               its mean reward and timesteps, and every earlier best
     final_model.zip, final_vecnormalize.pkl        at the end of training
     train_summary.json           timesteps, wall time, frames per second
+    imitation.json               with ``imitate``: the behaviour cloning before PPO
 
 Interrupts: Ctrl-C (SIGINT) and SIGTERM save a checkpoint and exit with status 130 and
 143. A signal that arrives while a checkpoint or best model is being written is held until
@@ -40,6 +41,7 @@ is a file or read-only, ...) give an ``error:`` line and exit status 2 before an
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import time
@@ -62,6 +64,7 @@ from agents.rl.callbacks import ProgressBar, make_callbacks
 from agents.rl.checkpoints import (
     BEST_FILE,
     CKPT_RE,
+    IMITATION_FILE,
     RUN_ARTEFACTS,
     SUMMARY_FILE,
     TrainError,
@@ -90,6 +93,7 @@ from agents.rl.config import (
     describe,
     load_config,
 )
+from agents.rl.imitate import imitate
 from agents.rl.residual_env import with_baseline_gains
 from agents.rl.signals import EXIT_STATUS, Interrupted, signals_held, stop_on_signals
 from agents.rl.start_stage import train_staged
@@ -263,7 +267,7 @@ def train(cfg: TrainConfig, run: Path, resume: bool = False,
             raise TrainError("this config has a first stage (start); train it with "
                              "agents.rl.start_stage.train_staged (as piezo-train does)")
         stage = "main"
-    cfg = with_baseline_gains(cfg)  # a residual run records the loop it trains on
+    cfg = with_baseline_gains(cfg)  # a residual or imitating run records its loop
     record = cfg if record is None else with_baseline_gains(record)
     if cfg.torch_threads > 0:  # before the model is built: its initial weights depend on it
         torch.set_num_threads(cfg.torch_threads)
@@ -273,6 +277,8 @@ def train(cfg: TrainConfig, run: Path, resume: bool = False,
     if setup.nothing_to_do:
         log(setup.nothing_to_do)
         return setup.summary
+    imitation = None if resume else imitate(setup.model, setup.venv, cfg, log)  # nothing
+    # written yet: a signal during the imitation leaves no run directory behind
     # --- from here on the run directory is written
     model, venv, eval_env, segment = setup.model, setup.venv, setup.eval_env, setup.segment
     remaining = cfg.total_timesteps - model.num_timesteps
@@ -284,6 +290,9 @@ def train(cfg: TrainConfig, run: Path, resume: bool = False,
             with signals_held():  # the config is written whole, then a signal stops
                 run.mkdir(parents=True, exist_ok=True)
                 atomic_write(run / CONFIG_FILE, text_writer(config_text(record)))
+                if imitation is not None:
+                    atomic_write(run / IMITATION_FILE,
+                                 text_writer(json.dumps(imitation, indent=1) + "\n"))
             if resume:
                 log(f"resuming {run} from {setup.resumed_from.name} at "
                     f"{model.num_timesteps} timesteps")

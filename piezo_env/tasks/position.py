@@ -28,7 +28,8 @@ import numpy as np
 from .base import ObsField, Task, load_field, prev_action_field
 from .speed import OBS_POSITION_RANGE, OBS_VELOCITY_RANGE
 
-__all__ = ["PositionTask", "PositionOptions", "MoveMetrics", "draw_target", "check_number"]
+__all__ = ["LOG_VELOCITY_SCALE", "PositionTask", "PositionOptions", "MoveMetrics", "draw_target",
+           "check_number"]
 
 
 def check_number(name: str, value, lo: float, hi: float, unit: str = "", *,
@@ -77,6 +78,12 @@ class PositionOptions:
     """Also observe the error on a log scale, sign(e) log10(1 + |e| / tolerance) [-]
     (after the linear error): it resolves nanometres near the target where the linear
     error in um, normalised over moves of up to 200 um, does not."""
+    observe_log_velocity: bool = False
+    """Also observe the velocity estimate on a log scale, sign(v) log10(1 + |v| /
+    LOG_VELOCITY_SCALE) [-] (after the linear velocity), LOG_VELOCITY_SCALE = 1e-5 m/s,
+    about one 1.22 nm encoder count per 100 us period: near the hold the estimate moves
+    by single counts per period, which the linear velocity in mm/s, normalised over
+    speeds of mm/s, does not resolve."""
     error_clip: float | None = None
     """Saturate the observed linear error at +/- error_clip [m], (0, 1]; None: unclipped.
     Beyond a few tens of um the best action no longer depends on the distance (walk at
@@ -94,6 +101,7 @@ class PositionOptions:
         check_number("tolerance_bonus", self.tolerance_bonus, 0.0, 1e6)
         check_number("progress_weight", self.progress_weight, 0.0, 1e9, "1/m")
         check_flag("observe_log_error", self.observe_log_error)
+        check_flag("observe_log_velocity", self.observe_log_velocity)
         if self.error_clip is not None:
             check_number("error_clip", self.error_clip, 0.0, 1.0, "m", low_open=True)
 
@@ -192,6 +200,15 @@ def _velocity(k):
     return k.v_meas * 1e3
 
 
+LOG_VELOCITY_SCALE = 1e-5
+"""Velocity scale of the log-scaled velocity observation [m/s]: about one count of a
+1.22 nm encoder per 100 us control period (1.22e-5 m/s)."""
+
+
+def _log_velocity(k):
+    return np.sign(k.v_meas) * np.log10(1.0 + np.abs(k.v_meas) / LOG_VELOCITY_SCALE)
+
+
 class PositionTask(Task):
     """Move by a target displacement (drawn per episode) and hold it within the tolerance."""
 
@@ -225,6 +242,11 @@ class PositionTask(Task):
             spec.append(ObsField("log_error", "-", -lg, lg, _log_error))
         spec += [
             ObsField("velocity_mm_s", "mm/s", -v, v, _velocity),
+        ]
+        if self.options.observe_log_velocity:
+            lv = math.log10(1.0 + v * 1e-3 / LOG_VELOCITY_SCALE)  # the velocity bound
+            spec.append(ObsField("log_velocity", "-", -lv, lv, _log_velocity))
+        spec += [
             prev_action_field(c.action_dim),
         ]
         if c.observe_load:
