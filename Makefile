@@ -71,10 +71,11 @@ reproduce: $(STAMP)
 # and configs/ppo_tracking.yaml, and their evaluation against the tuned PMD baselines and
 # the jog heuristic on the fixed held-out sets, 8 dithered replicas per case
 # (docs/closedloop.md); the results (CSV,
-# JSON, figures) go to results/closedloop/. About 75 min (the trainings run one after
-# another: ~5 min per position seed, ~20 min per tracking seed).
+# JSON, figures) go to results/closedloop/. About 80 min (the trainings run one after
+# another: ~7 min per position seed with its behaviour cloning, ~20 min per tracking seed).
 # CL_TRAIN_ARGS adds piezo-train options to every training (a quick check:
-# make reproduce-closedloop CL_TRAIN_ARGS="--set total_timesteps=20000" CL_RUNS=runs/clq
+# make reproduce-closedloop CL_TRAIN_ARGS="--set total_timesteps=20000
+# --set ppo.policy_warmup=0 --set imitate.timesteps=6400" CL_RUNS=runs/clq
 # CL_RESULTS=runs/clq/results).
 CL_SEEDS ?= 0 1 2
 CL_TRACK_SEEDS ?= 0 1 2

@@ -2,7 +2,8 @@
 # a drawn target (1-200 um, log-uniform, both signs) under a drawn weight (0-6 N, observed)
 # and hold it within +/- 10 nm; one microstep-rate action every 100 us, 800 steps per
 # episode. The reward is the task's default (log10 error + in-band bonus, docs/tasks.md).
-# 3 M steps: ~5 min per seed on one core (~10 k steps/s with the numba backend).
+# 3 M steps: ~5 min per seed on one core (~10 k steps/s with the numba backend), plus
+# ~2 min for the behaviour cloning.
 # What the short trials showed (1 M steps each, seed 0, eval mean reward of 8 episodes):
 # * n_epochs 5, batch 4096, gamma 0.995 (the first guess): flat, -2960 -> -3200 at 0.5 M;
 #   the policy learned one constant upward rate (the average hold bias under load) and
@@ -29,11 +30,20 @@
 #   3 M steps, on the validation set (piezo-eval --cases validation, 2 replicas): settled
 #   0.463 pooled against 0.482 for this config; the largest moves now start (133 um: 0.44
 #   settled against 0.26), but it holds even less at 3-6 N; not kept (docs/closedloop.md).
+# * observe_log_velocity (the velocity estimate on a log scale), 3 seeds, 3 M steps,
+#   validation set, 2 replicas: settled 0.481 pooled against 0.482; no change alone.
+# * this config: behaviour cloning of the tuned PMD loop first (imitate: 1 M steps of the
+#   loop, the mean action fitted over 40 epochs), then PPO from the clone with the critic
+#   fitted alone for the first 0.3 M steps (ppo.policy_warmup) and a narrow exploration
+#   (log_std_init -2.5); with observe_log_velocity, which the clone needs (its mean squared
+#   error near the target falls 4 x). 3 seeds, validation set, 2 replicas, best models:
+#   settled 0.629 / 0.647 / 0.728, 0.668 pooled, against 0.482 for the config before
+#   (the rule, fixed before: the higher pooled settled fraction ships).
 env_id: PiezoLegsPosition-v0
 env:
   load_range: [0.0, 6.0]
   observe_load: true
-  task_options: {observe_log_error: true}
+  task_options: {observe_log_error: true, observe_log_velocity: true}
 n_envs: 64
 total_timesteps: 3000000
 seed: 0
@@ -49,9 +59,11 @@ ppo:
   learning_rate: 3.0e-4
   lr_schedule: linear
   clip_range: 0.2
+  policy_warmup: 300000
 policy:
   net_arch: [128, 128]
   activation_fn: tanh
-  log_std_init: -1.0
+  log_std_init: -2.5
+imitate: {baseline: pmd, timesteps: 1024000, epochs: 40}
 normalize: {obs: true, reward: true}
 eval: {freq: 250000, n_episodes: 8}
