@@ -53,7 +53,10 @@ SUMMARY_FILE = "train_summary.json"
 BEST_FILE = "best.json"
 IMITATION_FILE = "imitation.json"
 """What the behaviour cloning before PPO did (``imitate``): samples, losses, seconds."""
-RUN_ARTEFACTS = (CONFIG_FILE, SUMMARY_FILE, IMITATION_FILE, "final_model.zip",
+ROLLOUTS_FILE = "imitation_rollouts.npz"
+"""The baseline's rollouts (raw observations, actions) that ``imitate.keep_batches``
+keeps cloning from, kept for a resume."""
+RUN_ARTEFACTS = (CONFIG_FILE, SUMMARY_FILE, IMITATION_FILE, ROLLOUTS_FILE, "final_model.zip",
                  "final_vecnormalize.pkl", "logs", "eval", "checkpoints", "best", "low_load")
 """Files and folders of a run directory; a fresh run refuses a folder holding any."""
 

@@ -45,7 +45,7 @@ DEVICES = ("auto", "cpu", "cuda", "mps")
 FIXED_ON_RESUME = ("policy.net_arch", "policy.vf_arch", "policy.activation_fn",
                    "policy.log_std_init", "policy.ortho_init", "ppo.use_sde", "normalize.obs",
                    "imitate.baseline", "imitate.timesteps", "imitate.epochs",
-                   "imitate.batch_size", "imitate.learning_rate")
+                   "imitate.batch_size", "imitate.learning_rate", "imitate.keep_batches")
 """Keys a resume cannot apply: the saved network and its inputs fix them (and the
 behaviour cloning that started it)."""
 
@@ -210,6 +210,12 @@ class ImitateConfig:
     """Samples per gradient step, >= 1."""
     learning_rate: float = 1e-3
     """Adam step size of the fit, (0, 1]."""
+    keep_batches: int = 0
+    """Minibatches (of ``ppo.batch_size``) of the same cloning loss after each PPO
+    update, their number falling linearly from this to 0 at ``total_timesteps``, none
+    during ``ppo.policy_warmup``; 0: the clone is only the start. [0, 10000]."""
+    keep_learning_rate: float = 3e-4
+    """Adam step size of those minibatches, (0, 1]."""
 
 
 @dataclass
@@ -545,8 +551,10 @@ def _check_ranges(cfg: TrainConfig, where: str) -> None:
     need("imitate.timesteps", im.timesteps >= cfg.n_envs, f"an integer >= n_envs = {cfg.n_envs}")
     need("imitate.epochs", 1 <= im.epochs <= 1000, "an integer in [1, 1000]")
     need("imitate.batch_size", im.batch_size >= 1, "an integer >= 1")
-    need("imitate.learning_rate", finite(im.learning_rate) and 0 < im.learning_rate <= 1,
-         "in (0, 1]")
+    for key in ("learning_rate", "keep_learning_rate"):
+        lr = getattr(im, key)
+        need(f"imitate.{key}", finite(lr) and 0 < lr <= 1, "in (0, 1]")
+    need("imitate.keep_batches", 0 <= im.keep_batches <= 10000, "an integer in [0, 10000]")
     for sec in ("residual", "imitate"):
         sc = getattr(cfg, sec)
         if sc.gains and sc.baseline == "none":

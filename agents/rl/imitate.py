@@ -18,13 +18,15 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from agents.rl.config import RESIDUAL_TASKS, TrainConfig
 
-__all__ = ["imitate", "imitation_controller", "rollouts", "fit_mean_action"]
+__all__ = ["clone_term", "fit_mean_action", "imitate", "imitation_controller", "load_rollouts",
+           "rollouts", "save_rollouts"]
 
 
 def imitation_controller(cfg: TrainConfig):
@@ -56,19 +58,28 @@ def rollouts(venv: Any, controller: Any, steps: int) -> tuple[np.ndarray, np.nda
     return np.concatenate(xs), np.concatenate(ys)
 
 
+def _actor_parameters(p: Any) -> list:
+    """The parameters of an SB3 actor-critic policy's mean action: its features extractor,
+    actor layers and action layer (not the value network, not the log std)."""
+    return [*p.pi_features_extractor.parameters(), *p.mlp_extractor.policy_net.parameters(),
+            *p.action_net.parameters()]
+
+
+def _cloning_loss(p: Any, x, y):
+    """Mean squared error of the policy's mean action on (normalised) observations x."""
+    latent = p.mlp_extractor.forward_actor(p.extract_features(x, p.pi_features_extractor))
+    return ((p.action_net(latent) - y) ** 2).mean()
+
+
 def fit_mean_action(policy: Any, obs: np.ndarray, actions: np.ndarray, epochs: int,
                     batch_size: int, learning_rate: float,
                     log: Callable[..., Any] = print) -> list[float]:
-    """Fit an SB3 actor-critic ``policy``'s mean action (its features extractor, actor
-    layers and action layer; not the value network, not the log std) to ``actions`` on the
-    (normalised) ``obs`` by mean squared error with Adam. Returns the mean loss of each
-    epoch."""
+    """Fit an SB3 actor-critic ``policy``'s mean action to ``actions`` on the (normalised)
+    ``obs`` by mean squared error with Adam. Returns the mean loss of each epoch."""
     import torch
 
     p = policy
-    params = [*p.pi_features_extractor.parameters(), *p.mlp_extractor.policy_net.parameters(),
-              *p.action_net.parameters()]
-    opt = torch.optim.Adam(params, lr=learning_rate)
+    opt = torch.optim.Adam(_actor_parameters(p), lr=learning_rate)
     x = torch.as_tensor(obs, dtype=torch.float32, device=p.device)
     y = torch.as_tensor(actions, dtype=torch.float32, device=p.device)
     n = len(x)
@@ -79,9 +90,7 @@ def fit_mean_action(policy: Any, obs: np.ndarray, actions: np.ndarray, epochs: i
         total = 0.0
         for i in range(0, n, batch_size):
             b = perm[i:i + batch_size]
-            latent = p.mlp_extractor.forward_actor(
-                p.extract_features(x[b], p.pi_features_extractor))
-            loss = ((p.action_net(latent) - y[b]) ** 2).mean()
+            loss = _cloning_loss(p, x[b], y[b])
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -92,11 +101,81 @@ def fit_mean_action(policy: Any, obs: np.ndarray, actions: np.ndarray, epochs: i
     return losses
 
 
+def save_rollouts(path, raw: np.ndarray, actions: np.ndarray) -> None:
+    """The rollouts as an npz (atomic), for a resumed run to keep cloning from."""
+    from agents.rl.checkpoints import atomic_write
+
+    atomic_write(Path(path), lambda f: np.savez_compressed(f, obs=raw, actions=actions))
+
+
+def load_rollouts(path) -> tuple[np.ndarray, np.ndarray]:
+    """The rollouts :func:`save_rollouts` wrote (raw observations, actions)."""
+    with np.load(Path(path)) as z:
+        return z["obs"], z["actions"]
+
+
+def clone_term(cfg: TrainConfig, raw: np.ndarray, actions: np.ndarray) -> Any:
+    """The SB3 callback of ``imitate.keep_batches``: after each PPO update (at the start of
+    the next rollout) k minibatches of ``ppo.batch_size`` rollout samples, drawn with the
+    run's seed and normalised with the current VecNormalize statistics, each one Adam step
+    of the cloning loss, k = round(keep_batches x (1 - timesteps / total_timesteps)); none
+    while ``ppo.policy_warmup`` holds the policy. The loss and k go to the log
+    (imitate/keep_loss, imitate/keep_batches). Keeping the loop's behaviour in the loss
+    is the demonstration-augmented policy gradient's idea (Rajeswaran et al. 2018)."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    im, total, warmup = cfg.imitate, cfg.total_timesteps, cfg.ppo.policy_warmup
+    batch = cfg.ppo.batch_size
+
+    class CloneTerm(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.rng = np.random.default_rng(cfg.seed)
+            self.opt = None
+            self.updates_seen = None
+
+        def _on_rollout_start(self) -> None:
+            m = self.model
+            if self.updates_seen is None:  # the first rollout of the segment: no update yet
+                self.updates_seen = m._n_updates
+                return
+            if m._n_updates == self.updates_seen or m.num_timesteps < warmup:
+                self.updates_seen = m._n_updates
+                return
+            self.updates_seen = m._n_updates
+            k = int(round(im.keep_batches * max(0.0, 1.0 - m.num_timesteps / total)))
+            p, vn = m.policy, m.get_vec_normalize_env()
+            if self.opt is None:
+                self.opt = torch.optim.Adam(_actor_parameters(p), lr=im.keep_learning_rate)
+            loss = None
+            p.set_training_mode(True)
+            for _ in range(k):
+                idx = self.rng.integers(0, len(raw), batch)
+                obs = raw[idx] if vn is None or not vn.norm_obs else vn.normalize_obs(raw[idx])
+                loss = _cloning_loss(p, torch.as_tensor(obs, dtype=torch.float32,
+                                                        device=p.device),
+                                     torch.as_tensor(actions[idx], device=p.device))
+                self.opt.zero_grad()
+                loss.backward()
+                self.opt.step()
+            p.set_training_mode(False)
+            self.logger.record("imitate/keep_batches", k)
+            if loss is not None:
+                self.logger.record("imitate/keep_loss", loss.item())
+
+        def _on_step(self) -> bool:
+            return True
+
+    return CloneTerm()
+
+
 def imitate(model: Any, venv: Any, cfg: TrainConfig,
             log: Callable[..., Any] = print) -> dict | None:
     """Behaviour cloning of the config's baseline into ``model``'s policy on ``venv`` (the
     training VecNormalize), as ``cfg.imitate`` says; None when it names no baseline.
-    Returns what imitation.json records: samples, loss per epoch, seconds."""
+    Returns what imitation.json records (samples, loss per epoch, seconds) and, under
+    ``rollouts``, the raw observations and actions."""
     controller = imitation_controller(cfg)
     if controller is None:
         return None
@@ -116,4 +195,5 @@ def imitate(model: Any, venv: Any, cfg: TrainConfig,
                              im.learning_rate, log)
     return {"baseline": im.baseline, "samples": int(len(raw)),
             "loss_first_epoch": losses[0], "loss_last_epoch": losses[-1],
-            "losses": losses, "rollout_s": t_roll, "fit_s": time.time() - t0 - t_roll}
+            "losses": losses, "rollout_s": t_roll, "fit_s": time.time() - t0 - t_roll,
+            "rollouts": (raw, actions)}

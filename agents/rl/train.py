@@ -15,6 +15,7 @@ Run directory (``--out``, default ``runs/<config name>``)::
     final_model.zip, final_vecnormalize.pkl        at the end of training
     train_summary.json           timesteps, wall time, frames per second
     imitation.json               with ``imitate``: the behaviour cloning before PPO
+    imitation_rollouts.npz       with ``imitate.keep_batches``: the rollouts it keeps using
 
 Interrupts: Ctrl-C (SIGINT) and SIGTERM save a checkpoint and exit with status 130 and
 143. A signal that arrives while a checkpoint or best model is being written is held until
@@ -65,6 +66,7 @@ from agents.rl.checkpoints import (
     BEST_FILE,
     CKPT_RE,
     IMITATION_FILE,
+    ROLLOUTS_FILE,
     RUN_ARTEFACTS,
     SUMMARY_FILE,
     TrainError,
@@ -93,7 +95,7 @@ from agents.rl.config import (
     describe,
     load_config,
 )
-from agents.rl.imitate import imitate
+from agents.rl.imitate import clone_term, imitate, load_rollouts, save_rollouts
 from agents.rl.residual_env import with_baseline_gains
 from agents.rl.signals import EXIT_STATUS, Interrupted, signals_held, stop_on_signals
 from agents.rl.start_stage import train_staged
@@ -279,6 +281,15 @@ def train(cfg: TrainConfig, run: Path, resume: bool = False,
         return setup.summary
     imitation = None if resume else imitate(setup.model, setup.venv, cfg, log)  # nothing
     # written yet: a signal during the imitation leaves no run directory behind
+    kept = None  # the rollouts that imitate.keep_batches keeps cloning from
+    if cfg.imitate.keep_batches:
+        if imitation is not None:
+            kept = imitation["rollouts"]
+        elif not (run / ROLLOUTS_FILE).exists():
+            raise TrainError(f"{run}: imitate.keep_batches needs {ROLLOUTS_FILE}, which is "
+                             "missing; start a fresh run with another --out")
+        else:
+            kept = load_rollouts(run / ROLLOUTS_FILE)
     # --- from here on the run directory is written
     model, venv, eval_env, segment = setup.model, setup.venv, setup.eval_env, setup.segment
     remaining = cfg.total_timesteps - model.num_timesteps
@@ -291,14 +302,19 @@ def train(cfg: TrainConfig, run: Path, resume: bool = False,
                 run.mkdir(parents=True, exist_ok=True)
                 atomic_write(run / CONFIG_FILE, text_writer(config_text(record)))
                 if imitation is not None:
+                    rec = {k: v for k, v in imitation.items() if k != "rollouts"}
                     atomic_write(run / IMITATION_FILE,
-                                 text_writer(json.dumps(imitation, indent=1) + "\n"))
+                                 text_writer(json.dumps(rec, indent=1) + "\n"))
+                    if kept is not None:
+                        save_rollouts(run / ROLLOUTS_FILE, *kept)
             if resume:
                 log(f"resuming {run} from {setup.resumed_from.name} at "
                     f"{model.num_timesteps} timesteps")
             log_dir = run / "logs" / segment if segment else run / "logs"
             model.set_logger(configure(str(log_dir), logger_formats()))
             cb = make_callbacks(cfg, run, eval_env, segment, cfg.total_timesteps, stage)
+            if kept is not None:
+                cb.callbacks.append(clone_term(cfg, *kept))
             cb.callbacks.extend(extra_callbacks)
             model.learn(remaining, callback=cb, reset_num_timesteps=not resume,
                         progress_bar=False)

@@ -114,3 +114,45 @@ def test_imitate_config_errors_name_the_key():
     full = with_baseline_gains(from_dict(dict(pos, imitate={"baseline": "pmd"})))
     assert full.imitate.gains == load_gains("position").to_dict()
     assert full.residual.gains == {}
+
+
+def test_the_kept_cloning_term_decays_and_keeps_the_policy_on_the_loop(tmp_path):
+    """imitate.keep_batches: after each PPO update, round(K (1 - t / T)) minibatches of the
+    cloning loss (the log's imitate/keep_batches, checked against that closed form per
+    rollout; none before the first update). With one epoch of cloning only, the kept term
+    lowers the cloning loss on the rollouts below the first fit's. The rollouts are kept
+    for a resume, which refuses to go on without them."""
+    import csv
+
+    from agents.rl.imitate import _cloning_loss, load_rollouts
+    from agents.rl.train import config_from_run
+
+    K, T = 30, 8 * 32 * 6  # 6 rollouts of 8 envs x 32 steps
+    cfg = from_dict(dict(BASE, n_envs=8, total_timesteps=T,
+                         imitate={"baseline": "pmd", "timesteps": 1600, "epochs": 1,
+                                  "keep_batches": K}))
+    run = tmp_path / "run"
+    train(cfg, run, log=lambda *a: None)
+    logged = [(int(r["time/total_timesteps"]), r["imitate/keep_batches"])
+              for r in csv.DictReader(open(run / "logs" / "progress.csv"))]
+    assert logged[0][1] == ""  # the first rollout: no update before it
+    for t, k in logged[1:]:
+        done_before = t - 8 * 32  # the steps before this rollout, when the term ran
+        assert int(float(k)) == round(K * (1 - done_before / T))
+    raw, act = load_rollouts(run / "imitation_rollouts.npz")
+    assert raw.shape == (1600, 6) and act.shape == (1600, 1)
+    from stable_baselines3 import PPO
+
+    from agents.rl.checkpoints import load_vecnormalize
+
+    model = PPO.load(run / "final_model.zip", device="cpu")
+    vn = load_vecnormalize(run / "final_vecnormalize.pkl", make_vec_env(cfg, 8, 0))
+    with torch.no_grad():
+        loss = float(_cloning_loss(model.policy, torch.as_tensor(
+            vn.normalize_obs(raw), dtype=torch.float32), torch.as_tensor(act)))
+    first = json.loads((run / "imitation.json").read_text())["loss_last_epoch"]
+    assert loss < 0.5 * first, (loss, first)
+    (run / "imitation_rollouts.npz").unlink()
+    resumed = from_dict(dict(config_from_run(run).to_dict(), total_timesteps=2 * T))
+    with pytest.raises(TrainError, match="imitation_rollouts.npz"):
+        train(resumed, run, resume=True, log=lambda *a: None)
