@@ -32,13 +32,17 @@
 #   settled against 0.26), but it holds even less at 3-6 N; not kept (docs/closedloop.md).
 # * observe_log_velocity (the velocity estimate on a log scale), 3 seeds, 3 M steps,
 #   validation set, 2 replicas: settled 0.481 pooled against 0.482; no change alone.
-# * this config: behaviour cloning of the tuned PMD loop first (imitate: 1 M steps of the
-#   loop, the mean action fitted over 40 epochs), then PPO from the clone with the critic
-#   fitted alone for the first 0.3 M steps (ppo.policy_warmup) and a narrow exploration
+# * behaviour cloning of the tuned PMD loop first (imitate: 1 M steps of the loop, the
+#   mean action fitted over 40 epochs), then PPO from the clone with the critic fitted
+#   alone for the first 0.3 M steps (ppo.policy_warmup) and a narrow exploration
 #   (log_std_init -2.5); with observe_log_velocity, which the clone needs (its mean squared
 #   error near the target falls 4 x). 3 seeds, validation set, 2 replicas, best models:
 #   settled 0.629 / 0.647 / 0.728, 0.668 pooled, against 0.482 for the config before
-#   (the rule, fixed before: the higher pooled settled fraction ships).
+#   (the rule, fixed before: the higher pooled settled fraction ships). PPO trades away
+#   the clone's hold from above on the lifts under load.
+# * this config: the same, with the cloning loss kept during PPO (imitate.keep_batches
+#   40, decaying to 0 over training): validation 0.969 / 0.978 / 0.902, 0.949 pooled
+#   (the tuned loop 0.929), median settle 14.5 ms (the loop 14.6 ms).
 env_id: PiezoLegsPosition-v0
 env:
   load_range: [0.0, 6.0]
@@ -64,6 +68,6 @@ policy:
   net_arch: [128, 128]
   activation_fn: tanh
   log_std_init: -2.5
-imitate: {baseline: pmd, timesteps: 1024000, epochs: 40}
+imitate: {baseline: pmd, timesteps: 1024000, epochs: 40, keep_batches: 40, keep_learning_rate: 3.0e-4}
 normalize: {obs: true, reward: true}
 eval: {freq: 250000, n_episodes: 8}
