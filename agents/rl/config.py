@@ -539,13 +539,11 @@ def _check_ranges(cfg: TrainConfig, where: str) -> None:
     need("eval.n_episodes", e.n_episodes >= 1, "an integer >= 1")
     r = cfg.residual
     need("residual.scale", finite(r.scale) and 0 < r.scale <= 2, "in (0, 2]")
-    need("residual.baseline", r.baseline == "none" or cfg.env_id in RESIDUAL_TASKS,
-         "'none' for env_id " + repr(cfg.env_id) + " ('pmd' needs one of "
-         + ", ".join(RESIDUAL_TASKS) + ")")
     im = cfg.imitate
-    need("imitate.baseline", im.baseline == "none" or cfg.env_id in RESIDUAL_TASKS,
-         "'none' for env_id " + repr(cfg.env_id) + " ('pmd' needs one of "
-         + ", ".join(RESIDUAL_TASKS) + ")")
+    for sec in ("residual", "imitate"):
+        need(f"{sec}.baseline", getattr(cfg, sec).baseline == "none"
+             or cfg.env_id in RESIDUAL_TASKS, "'none' for env_id " + repr(cfg.env_id)
+             + " ('pmd' needs one of " + ", ".join(RESIDUAL_TASKS) + ")")
     need("imitate.baseline", im.baseline == "none" or r.baseline == "none",
          "'none' when residual.baseline is set (a residual policy starts as its baseline)")
     need("imitate.timesteps", im.timesteps >= cfg.n_envs, f"an integer >= n_envs = {cfg.n_envs}")

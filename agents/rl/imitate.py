@@ -67,8 +67,7 @@ def _actor_parameters(p: Any) -> list:
 
 def _cloning_loss(p: Any, x, y):
     """Mean squared error of the policy's mean action on (normalised) observations x."""
-    latent = p.mlp_extractor.forward_actor(p.extract_features(x, p.pi_features_extractor))
-    return ((p.action_net(latent) - y) ** 2).mean()
+    return ((p.get_distribution(x).distribution.mean - y) ** 2).mean()
 
 
 def fit_mean_action(policy: Any, obs: np.ndarray, actions: np.ndarray, epochs: int,
@@ -137,13 +136,9 @@ def clone_term(cfg: TrainConfig, raw: np.ndarray, actions: np.ndarray) -> Any:
 
         def _on_rollout_start(self) -> None:
             m = self.model
-            if self.updates_seen is None:  # the first rollout of the segment: no update yet
-                self.updates_seen = m._n_updates
-                return
-            if m._n_updates == self.updates_seen or m.num_timesteps < warmup:
-                self.updates_seen = m._n_updates
-                return
-            self.updates_seen = m._n_updates
+            seen, self.updates_seen = self.updates_seen, m._n_updates
+            if seen is None or seen == m._n_updates or m.num_timesteps < warmup:
+                return  # no PPO update since the last rollout (or the policy is held)
             k = int(round(im.keep_batches * max(0.0, 1.0 - m.num_timesteps / total)))
             p, vn = m.policy, m.get_vec_normalize_env()
             if self.opt is None:
@@ -170,12 +165,12 @@ def clone_term(cfg: TrainConfig, raw: np.ndarray, actions: np.ndarray) -> Any:
     return CloneTerm()
 
 
-def imitate(model: Any, venv: Any, cfg: TrainConfig,
-            log: Callable[..., Any] = print) -> dict | None:
+def imitate(model: Any, venv: Any, cfg: TrainConfig, log: Callable[..., Any] = print
+            ) -> tuple[dict, tuple[np.ndarray, np.ndarray]] | None:
     """Behaviour cloning of the config's baseline into ``model``'s policy on ``venv`` (the
     training VecNormalize), as ``cfg.imitate`` says; None when it names no baseline.
-    Returns what imitation.json records (samples, loss per epoch, seconds) and, under
-    ``rollouts``, the raw observations and actions."""
+    Returns what imitation.json records (samples, loss per epoch, seconds) and the
+    rollouts (raw observations, actions)."""
     controller = imitation_controller(cfg)
     if controller is None:
         return None
@@ -193,7 +188,7 @@ def imitate(model: Any, venv: Any, cfg: TrainConfig,
     obs = venv.normalize_obs(raw) if venv.norm_obs else raw
     losses = fit_mean_action(model.policy, obs, actions, im.epochs, im.batch_size,
                              im.learning_rate, log)
-    return {"baseline": im.baseline, "samples": int(len(raw)),
-            "loss_first_epoch": losses[0], "loss_last_epoch": losses[-1],
-            "losses": losses, "rollout_s": t_roll, "fit_s": time.time() - t0 - t_roll,
-            "rollouts": (raw, actions)}
+    record = {"baseline": im.baseline, "samples": int(len(raw)),
+              "loss_first_epoch": losses[0], "loss_last_epoch": losses[-1],
+              "losses": losses, "rollout_s": t_roll, "fit_s": time.time() - t0 - t_roll}
+    return record, (raw, actions)

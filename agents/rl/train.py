@@ -284,7 +284,7 @@ def train(cfg: TrainConfig, run: Path, resume: bool = False,
     kept = None  # the rollouts that imitate.keep_batches keeps cloning from
     if cfg.imitate.keep_batches:
         if imitation is not None:
-            kept = imitation["rollouts"]
+            kept = imitation[1]
         elif not (run / ROLLOUTS_FILE).exists():
             raise TrainError(f"{run}: imitate.keep_batches needs {ROLLOUTS_FILE}, which is "
                              "missing; start a fresh run with another --out")
@@ -302,9 +302,8 @@ def train(cfg: TrainConfig, run: Path, resume: bool = False,
                 run.mkdir(parents=True, exist_ok=True)
                 atomic_write(run / CONFIG_FILE, text_writer(config_text(record)))
                 if imitation is not None:
-                    rec = {k: v for k, v in imitation.items() if k != "rollouts"}
                     atomic_write(run / IMITATION_FILE,
-                                 text_writer(json.dumps(rec, indent=1) + "\n"))
+                                 text_writer(json.dumps(imitation[0], indent=1) + "\n"))
                     if kept is not None:
                         save_rollouts(run / ROLLOUTS_FILE, *kept)
             if resume:
