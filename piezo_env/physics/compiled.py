@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-__all__ = ["rate_limit_rows", "trapezoid_channels", "table_channels"]
+__all__ = ["rate_limit_rows", "trapezoid_channels", "table_channels", "delta_channels"]
 
 try:
     import numba as _nb
@@ -84,8 +84,25 @@ if _nb is not None:
                     i1 = i0 + 1 if i0 + 1 < k else 0
                     frac = x - fl
                     out[i, j, c] = samples[j, i0] * (1.0 - frac) + samples[j, i1] * frac
+    @_nb.njit(cache=True)
+    def _delta_channels(phase, lags, reverse, c, offset, amplitude, lo, hi,
+                        out):  # pragma: no cover - compiled
+        r = 0.5 * (1.0 - c)
+        for i in range(phase.shape[0]):
+            p = -phase[i] if reverse else phase[i]
+            for ch in range(4):
+                ph = _mod1(p - lags[ch])
+                # the lower stacks (odd channels) play the upper's shape mirrored in time
+                ph = _mod1(-ph) if ch % 2 == 1 else _mod1(ph)
+                a = ph / r
+                b = 1.0 - (ph - r) / c
+                b = b if b > 0.0 else 0.0  # np.maximum(0.0, b)
+                unit = a if a < b else b  # np.minimum(a, b)
+                v = offset + amplitude * _clip01(unit)
+                v = v if v > lo else lo  # np.clip(v, lo, hi)
+                out[i, ch] = v if v < hi else hi
 else:  # pragma: no cover
-    _rate_limit_rows = _trapezoid_channels = _table_channels = None
+    _rate_limit_rows = _trapezoid_channels = _table_channels = _delta_channels = None
 
 
 def rate_limit_rows(target: np.ndarray, prev: np.ndarray, max_step: np.ndarray):
@@ -118,6 +135,21 @@ def table_channels(t, freq, lag, samples):
         return None
     out = np.empty((t.shape[0], freq.shape[0], 4))
     _table_channels(*_f64(t, freq, lag, samples), out)
+    return out
+
+
+def delta_channels(phase, lags, reverse: bool, contact_fraction: float, offset: float,
+                   amplitude: float, lo: float, hi: float):
+    """Channel targets (P, 4) [V] of a Delta table at table phases ``phase`` (P,) [cycles]
+    with channel ``lags`` (4,) [cycles], played backwards where ``reverse``, clipped to
+    [lo, hi], as ``Delta.channels_at_phase`` and ``MicrostepPlayer.targets`` compute them;
+    None without numba."""
+    if _delta_channels is None:
+        return None
+    ph, lg = _f64(phase, lags)
+    out = np.empty((ph.shape[0], 4))
+    _delta_channels(ph, lg, bool(reverse), float(contact_fraction), float(offset),
+                    float(amplitude), float(lo), float(hi), out)
     return out
 
 

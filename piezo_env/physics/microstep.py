@@ -27,13 +27,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .driver import DriverLimits
-from .drives import PeriodicDrive
+from . import compiled
+from .driver import DriverLimits, rate_limit
+from .drives import Delta, PeriodicDrive, _lags
 
-__all__ = ["MICROSTEPS_PER_STEP", "MicrostepPlayer", "table_channels"]
+__all__ = ["MICROSTEPS_PER_STEP", "OUTPUT_SUBSTEPS", "MicrostepPlayer", "table_channels"]
 
 MICROSTEPS_PER_STEP = 8192
 """Microsteps per full step (one table cycle) of a PMD401-class driver."""
+
+OUTPUT_SUBSTEPS = 8
+"""Samples of the slew-limited outputs per physics step (:class:`MicrostepPlayer`)."""
 
 
 def table_channels(drive: PeriodicDrive, phase) -> np.ndarray:
@@ -79,12 +83,23 @@ def _per_motor(name: str, value, n: int | None = None) -> np.ndarray:
 
 @dataclass(frozen=True)
 class MicrostepPlayer:
-    """Plays a waveform table at a commanded microstep rate, slew-limited per substep.
+    """Plays a waveform table at a commanded microstep rate, slew-limited.
 
     Per control period T of n physics substeps, motor i's table position advances by
-    r_i T / n microsteps each substep; at each substep boundary the channel targets are the
-    table at phase (p mod M) / M (M = ``microsteps_per_step``), clipped to the voltage
-    range, and each output moves towards its target by at most ``slew_rate`` T / n.
+    r_i T / n microsteps each substep. The outputs follow the table on a grid K =
+    ``output_substeps`` times finer than the physics step: at each of the n K sample
+    points the channel targets are the table at phase (p mod M) / M (M =
+    ``microsteps_per_step``), clipped to the voltage range, and each output moves towards
+    its target by at most ``slew_rate`` T / (n K). The physics gets the outputs at the
+    substep boundaries (every K-th sample), with linear ramps between them.
+
+    Why the finer grid: near the cap the Delta table asks for 360 V/ms on its rising
+    edges, three times the 100 mA slew limit, so the outputs slew most of the time and
+    where they catch up with the table decides the gait. Sampled only at the 12.5 us
+    physics step, the catch-up times are off by up to a step, and the rod's speed at the
+    largest rates does not converge as the step is halved (8.6 mm/s at 12.5 us, 1.2 mm/s
+    at 3.1 us, for the largest rate at 0 N); on a grid of 12.5 us / 8 it agrees with
+    the physics step halved three times to within 1 % at every rate (docs/drive_modes.md).
     """
 
     limits: DriverLimits
@@ -94,6 +109,8 @@ class MicrostepPlayer:
     """The waveform table (Rhomb, Delta, or any periodic drive; its frequency is unused)."""
     microsteps_per_step: int = MICROSTEPS_PER_STEP
     """Microsteps per full step (one table cycle), [1, 2**24]."""
+    output_substeps: int = OUTPUT_SUBSTEPS
+    """K, samples of the slew-limited outputs per physics substep, [1, 1024]."""
 
     def __post_init__(self):
         if not isinstance(self.limits, DriverLimits):
@@ -104,6 +121,8 @@ class MicrostepPlayer:
                             f"{type(self.drive).__name__}")
         object.__setattr__(self, "microsteps_per_step",
                            _count("microsteps_per_step", self.microsteps_per_step, 1, 2**24))
+        object.__setattr__(self, "output_substeps",
+                           _count("output_substeps", self.output_substeps, 1, 1024))
 
     @property
     def max_rate(self) -> float:
@@ -124,7 +143,16 @@ class MicrostepPlayer:
     def targets(self, position) -> np.ndarray:
         """Channel targets [V] (..., 4) at table positions (...) [microsteps], clipped to the
         driver's voltage range (before the slew limit)."""
-        v = table_channels(self.drive, self.phase(position))
+        d = self.drive
+        ph = self.phase(position)
+        if type(d) is Delta:  # compiled, the same arithmetic
+            lo, hi = self.limits.voltage_min, self.limits.voltage_max
+            out = compiled.delta_channels(ph.reshape(-1), _lags(d, 1.0),
+                                          d.direction == "lower", d.contact_fraction,
+                                          d.offset, d.amplitude, lo, hi)
+            if out is not None:
+                return out.reshape(*ph.shape, 4)
+        v = table_channels(d, ph)
         return np.clip(v, self.limits.voltage_min, self.limits.voltage_max)
 
     def play(self, rate, position, u0, period: float, substeps: int):
@@ -146,16 +174,16 @@ class MicrostepPlayer:
         u = np.asarray(u0, float)
         if u.shape != (r.shape[0], 4):
             raise ValueError(f"u0 must have shape ({r.shape[0]}, 4), got {u.shape}")
-        step = r * (period / n)  # microsteps per substep
-        lim = self.slew_rate * period / n
-        tgt = self.targets(p[None, :] + step[None, :] * np.arange(1, n + 1)[:, None])
+        k = self.output_substeps
+        m = n * k
+        step = r * (period / m)  # microsteps per output sample
+        lim = self.slew_rate * period / m
+        tgt = self.targets(p[None, :] + step[None, :] * np.arange(1, m + 1)[:, None])
+        path = rate_limit(tgt, lim, v0=u)  # sequential in time; compiled for large runs
         volts = np.empty((n + 1, *u.shape))
         volts[0] = u
-        clipped = np.zeros(r.shape[0])
-        for j in range(n):  # the slew limit is sequential; vectorised over motors
-            u = u + np.clip(tgt[j] - u, -lim, lim)
-            clipped += np.abs(tgt[j] - u).sum(axis=1)
-            volts[j + 1] = u
+        volts[1:] = path[k - 1::k]
+        clipped = np.abs(tgt[k - 1::k] - volts[1:]).sum(axis=2).sum(axis=0)
         return volts, p + r * period, clipped / n, cut
 
     def park(self, u0, period: float, substeps: int):
