@@ -44,6 +44,7 @@ __all__ = [
     "TUNING_LOADS",
     "TUNING_PROFILES",
     "Space",
+    "V_MAX_TOP",
     "POSITION_SPACE",
     "TRACKING_SPACE",
     "TuneResult",
@@ -98,18 +99,27 @@ class Space:
                 for j, k in enumerate(self.bounds)}
 
 
+V_MAX_TOP = 9.0e-3
+"""Upper bound of the searched speed limits [m/s]: the rate of the motor's top speed,
+action 0.98 = 0.941 of the driver's largest rate (docs/drive_modes.md, "Near the cap"),
+at the nominal 0.47 nm per microstep is 9.06 mm/s. Above that rate the slew-limited gait
+collapses (1.2 mm/s at the largest rate unloaded, 0 when lifting), so a loop whose limit
+lets it command the largest rate stalls on large errors."""
+
 POSITION_SPACE = Space(
     bounds={"kp": (300.0, 8000.0), "ki": (1e4, 1e7), "kd": (0.0, 1.0), "a_max": (0.3, 1e3),
             "v_fine": (1e-5, 5e-3), "fine_window": (1e-8, 5e-6),
-            "integral_zone": (3e-7, 5e-5)},
-    log=("kp", "ki", "a_max", "v_fine", "fine_window", "integral_zone"),
+            "integral_zone": (3e-7, 5e-5), "v_max": (1e-3, V_MAX_TOP)},
+    log=("kp", "ki", "a_max", "v_fine", "fine_window", "integral_zone", "v_max"),
 )
-"""The target-mode search: gains and limits (log-scaled but kd)."""
+"""The target-mode search: gains and limits (log-scaled but kd), the speed limit up to
+:data:`V_MAX_TOP`."""
 TRACKING_SPACE = Space(
-    bounds={"kp": (0.01, 5.0), "ki": (1.0, 2e4), "ff": (0.3, 2.0)},
-    log=("kp", "ki"),
+    bounds={"kp": (0.01, 5.0), "ki": (1.0, 2e4), "ff": (0.3, 2.0), "v_max": (1e-3, V_MAX_TOP)},
+    log=("kp", "ki", "v_max"),
 )
-"""The speed-mode search: PI gains and the feed-forward scale."""
+"""The speed-mode search: PI gains, the feed-forward scale and the command's speed
+limit."""
 
 
 def tuning_cases(task: str, loads: Sequence[float] = TUNING_LOADS, moves=TUNING_MOVES,

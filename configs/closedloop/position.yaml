@@ -3,19 +3,19 @@
 task: position
 controller: PMDController
 gains:
-  kp: 1932.1056418715423
-  ki: 1939158.8923908449
-  kd: 0.6922057318636391
+  kp: 2158.327856263339
+  ki: 2593286.2580474215
+  kd: 0.6165009635159158
   d_filter: 0.0
   integral_limit: 0.008
-  integral_zone: 5.226652303673762e-06
-  v_max: 0.01
-  a_max: 130.31980460296296
-  fine_window: 2.7181933786593215e-06
-  v_fine: 0.0010638537874994552
+  integral_zone: 4.800034576612161e-06
+  v_max: 0.005632625624470061
+  a_max: 47.030645140757926
+  fine_window: 1.7945850608519902e-06
+  v_fine: 0.0039760310482237615
   deadband: 0.0
   microstep_length: 4.7e-10
-objective: 0.021457460156391328
+objective: 0.033280552240781344
 untuned_gains:
   kp: 200.0
   ki: 2000.0
@@ -29,7 +29,7 @@ untuned_gains:
   v_fine: 5.0e-05
   deadband: 0.0
   microstep_length: 4.7e-10
-untuned_objective: 0.13839774090030088
+untuned_objective: 0.1388578649958611
 tuned_on:
   env_id: PiezoLegsPosition-v0
   env_kwargs: {}
@@ -95,13 +95,19 @@ tuned_on:
     integral_zone:
     - 3.0e-07
     - 5.0e-05
-  evaluations: 911
+    v_max:
+    - 0.001
+    - 0.009
+  evaluations: 1041
   batches: 27
-  seconds: 104.6
+  seconds: 284.6
 jog:
   jog_window: 2.0e-06
   tolerance: 5.0e-09
   fine_rate: 200000.0
+  jog_rate: 19270000.0
   rearm: null
-jog_note: 'JogMicrostep settings (not tuned): jog at the max rate to within 2 um,
-  microstep at 2e5 microsteps/s to within 5 nm, stop.'
+jog_note: 'JogMicrostep settings (not tuned): jog at 1.927e7 microsteps/s (94 % of
+  the max rate, action 0.98: the top speed at every load and direction; faster rates
+  stall the slew-limited gait) to within 2 um, microstep at 2e5 microsteps/s to within
+  5 nm, stop.'

@@ -3,16 +3,16 @@
 task: tracking
 controller: PMDSpeedController
 gains:
-  kp: 1.0672123525739934
-  ki: 1334.7555122354554
+  kp: 2.5482044875244827
+  ki: 779.1567338519164
   kd: 0.0
   d_filter: 0.0
-  ff: 0.3865371375059312
+  ff: 1.3501183751220736
   integral_limit: 0.005
-  v_max: 0.01
+  v_max: 0.007632496773185064
   accel: 0.0
   microstep_length: 4.7e-10
-objective: 0.0004627014048329102
+objective: 0.0004827350148972931
 untuned_gains:
   kp: 0.5
   ki: 200.0
@@ -23,7 +23,7 @@ untuned_gains:
   v_max: 0.01
   accel: 0.0
   microstep_length: 4.7e-10
-untuned_objective: 0.0006807845569272157
+untuned_objective: 0.0006817636077533721
 tuned_on:
   env_id: PiezoLegsSpeed-v0
   env_kwargs: {}
@@ -47,7 +47,7 @@ tuned_on:
   - 6.0
   seed: 0
   method: de
-  budget: 25
+  budget: 50
   popsize: 5
   overshoot_weight: 1000.0
   ripple_weight: 0.0
@@ -61,6 +61,9 @@ tuned_on:
     ff:
     - 0.3
     - 2.0
-  evaluations: 391
-  batches: 27
-  seconds: 24.2
+    v_max:
+    - 0.001
+    - 0.009
+  evaluations: 1021
+  batches: 52
+  seconds: 158.8
