@@ -4,6 +4,9 @@
 # episode. The reward is the task's default (log10 error + in-band bonus, docs/tasks.md).
 # 3 M steps: ~5 min per seed on one core (~10 k steps/s with the numba backend), plus
 # ~2 min for the behaviour cloning.
+# The trials below were run before the driver's outputs were followed on a grid finer than
+# the physics step (docs/drive_modes.md, "Near the cap"); their numbers are from that
+# model, and the shipped runs were retrained on the current one.
 # What the short trials showed (1 M steps each, seed 0, eval mean reward of 8 episodes):
 # * n_epochs 5, batch 4096, gamma 0.995 (the first guess): flat, -2960 -> -3200 at 0.5 M;
 #   the policy learned one constant upward rate (the average hold bias under load) and

@@ -2,6 +2,9 @@
 # speed reference of 4 segments (steps and ramps, 0.05-10 mm/s either way) under a weight
 # (0-6 N, Beta(1/2, 1/2) draws, observed) that steps once per episode; one microstep-rate
 # action every 100 us, 1000 steps per episode. 12 M steps: ~20 min per seed on one core.
+# The trials below were run before the driver's outputs were followed on a grid finer than
+# the physics step (docs/drive_modes.md, "Near the cap"); their numbers are from that
+# model, and the shipped runs were retrained on the current one.
 # How these settings were found (held-out RMS error after changes; tuned PMD loop 0.645
 # mm/s):
 # * The task's defaults, 1.5 M steps (the earlier config): 0.627 mm/s (0.97 x). The eval
