@@ -26,14 +26,13 @@ physics (travel at the top speed under each load) and how much is control.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 
 import numpy as np
 
 from agents.closedloop.evaluate import run_cases
+from agents.studies import write_json
 
 __all__ = ["ENV_ID", "ACTIONS", "reach_floors", "settle_times", "main"]
 
@@ -119,9 +118,7 @@ def main(argv=None) -> int:
            "pmd_settle_s": pmd.tolist(), "median_floor_s": med_floor,
            "median_pmd_s": med_pmd, "target_median_s": med_pmd / 1.5}
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(out, indent=2))
-        print(f"wrote {args.json}")
+        write_json(args.json, out)
     return 0
 
 

@@ -44,6 +44,7 @@ import numpy as np
 
 import piezo_env  # noqa: F401  (registers the ids)
 from agents.closedloop.evaluate import held_out_cases, track_draws
+from agents.studies import write_json
 from piezo_env.config import make_config
 from piezo_env.tasks.tracking import TrackingState, TrackingTask, reference_at
 
@@ -169,9 +170,7 @@ def main(argv=None) -> int:
         out["floors"][name] = {"per_case_mps": v.tolist(), "mean_mps": float(v.mean()),
                                "ratio_to_pmd": ratio}
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(out, indent=2))
-        print(f"wrote {args.json}")
+        write_json(args.json, out)
     return 0
 
 
