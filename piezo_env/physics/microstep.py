@@ -98,9 +98,10 @@ class MicrostepPlayer:
     where they catch up with the table decides the gait. Sampled only at the 12.5 us
     physics step, the catch-up times are off by up to a step, and the rod's speed at the
     largest rates does not converge as the step is halved (8.6 mm/s at 12.5 us, 1.2 mm/s
-    at 3.1 us, for the largest rate at 0 N); on a grid of 12.5 us / 8 it agrees with
-    the physics step halved three times to within 1 % at every rate (docs/drive_modes.md).
-    """
+    at 3.1 us, for the largest rate at 0 N). On a grid of 12.5 us / 8 the speeds at 12.5 us
+    agree with those at 3.125 us to within 1 % of the top speed at actions 0.9, 0.97, 0.98
+    and 1.0 (0 and 4 N); on the cliff between 0.985 and 0.995, where the gait collapses,
+    its position moves by about 0.005 with the step (docs/drive_modes.md, "Near the cap")."""
 
     limits: DriverLimits
     slew_rate: float
