@@ -85,7 +85,7 @@ if _nb is not None:
                     frac = x - fl
                     out[i, j, c] = samples[j, i0] * (1.0 - frac) + samples[j, i1] * frac
     @_nb.njit(cache=True)
-    def _delta_channels(phase, lags, reverse, c, offset, amplitude, lo, hi,
+    def _delta_channels(phase, lags, reverse, c, offset, amplitude,
                         out):  # pragma: no cover - compiled
         r = 0.5 * (1.0 - c)
         for i in range(phase.shape[0]):
@@ -98,9 +98,7 @@ if _nb is not None:
                 b = 1.0 - (ph - r) / c
                 b = b if b > 0.0 else 0.0  # np.maximum(0.0, b)
                 unit = a if a < b else b  # np.minimum(a, b)
-                v = offset + amplitude * _clip01(unit)
-                v = v if v > lo else lo  # np.clip(v, lo, hi)
-                out[i, ch] = v if v < hi else hi
+                out[i, ch] = offset + amplitude * _clip01(unit)
 else:  # pragma: no cover
     _rate_limit_rows = _trapezoid_channels = _table_channels = _delta_channels = None
 
@@ -139,17 +137,16 @@ def table_channels(t, freq, lag, samples):
 
 
 def delta_channels(phase, lags, reverse: bool, contact_fraction: float, offset: float,
-                   amplitude: float, lo: float, hi: float):
-    """Channel targets (P, 4) [V] of a Delta table at table phases ``phase`` (P,) [cycles]
-    with channel ``lags`` (4,) [cycles], played backwards where ``reverse``, clipped to
-    [lo, hi], as ``Delta.channels_at_phase`` and ``MicrostepPlayer.targets`` compute them;
-    None without numba."""
+                   amplitude: float):
+    """Channel voltages (P, 4) [V] of a Delta table at table phases ``phase`` (P,)
+    [cycles] with channel ``lags`` (4,) [cycles], played backwards where ``reverse``, as
+    ``Delta.channels_at_phase`` computes them; None without numba."""
     if _delta_channels is None:
         return None
     ph, lg = _f64(phase, lags)
     out = np.empty((ph.shape[0], 4))
     _delta_channels(ph, lg, bool(reverse), float(contact_fraction), float(offset),
-                    float(amplitude), float(lo), float(hi), out)
+                    float(amplitude), out)
     return out
 
 

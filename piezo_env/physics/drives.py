@@ -416,6 +416,11 @@ class Delta(PeriodicDrive):
         upper channels play :meth:`voltage`, lower channels :meth:`lower_voltage`, with the
         lags; ``direction='lower'`` evaluates the cycle at -phase."""
         phase = np.asarray(phase, float)
+        fast = compiled.delta_channels(phase.reshape(-1), _lags(self, 1.0),
+                                       self.direction == "lower", self.contact_fraction,
+                                       self.offset, self.amplitude)
+        if fast is not None:  # the same arithmetic, compiled
+            return fast.reshape(*phase.shape, 4)
         if self.direction == "lower":
             phase = -phase
         ph = np.mod(phase[..., None] - _lags(self, 1.0), 1.0)

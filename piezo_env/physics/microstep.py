@@ -14,8 +14,8 @@ current_limit / channel capacitance). The tables are :class:`~piezo_env.physics.
 "Park" takes every electrode to 0 V under the slew limit: the legs, preloaded against the
 rod, then hold it by friction with no power.
 
-Everything is vectorised over a leading motor axis (N,); the only Python loop is over the
-physics substeps of a control period, which the slew limit makes sequential.
+Everything is vectorised over a leading motor axis (N,); the slew limit, sequential in
+time, runs through the driver's (compiled) rate limiter.
 docs/drive_modes.md describes the modes and how a closed-loop controller uses them.
 """
 
@@ -27,9 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import compiled
 from .driver import DriverLimits, rate_limit
-from .drives import Delta, PeriodicDrive, _lags
+from .drives import PeriodicDrive
 
 __all__ = ["MICROSTEPS_PER_STEP", "OUTPUT_SUBSTEPS", "MicrostepPlayer", "table_channels"]
 
@@ -144,16 +143,7 @@ class MicrostepPlayer:
     def targets(self, position) -> np.ndarray:
         """Channel targets [V] (..., 4) at table positions (...) [microsteps], clipped to the
         driver's voltage range (before the slew limit)."""
-        d = self.drive
-        ph = self.phase(position)
-        if type(d) is Delta:  # compiled, the same arithmetic
-            lo, hi = self.limits.voltage_min, self.limits.voltage_max
-            out = compiled.delta_channels(ph.reshape(-1), _lags(d, 1.0),
-                                          d.direction == "lower", d.contact_fraction,
-                                          d.offset, d.amplitude, lo, hi)
-            if out is not None:
-                return out.reshape(*ph.shape, 4)
-        v = table_channels(d, ph)
+        v = table_channels(self.drive, self.phase(position))
         return np.clip(v, self.limits.voltage_min, self.limits.voltage_max)
 
     def play(self, rate, position, u0, period: float, substeps: int):

@@ -267,3 +267,21 @@ def test_player_arguments_are_checked():
         MicrostepPlayer(LIM, SLEW, "rhomb")
     with pytest.raises(ValueError, match="microsteps_per_step"):
         MicrostepPlayer(LIM, SLEW, Rhomb(), microsteps_per_step=0)
+
+
+@pytest.mark.parametrize("drive", [Delta(), Delta(direction="lower"),
+                                   Delta(contact_fraction=0.8, amplitude=30.0, offset=-3.0),
+                                   Delta(phase_shift_deg=33.0, pair_shift_deg=170.0)])
+def test_compiled_delta_is_the_numpy_delta_bit_for_bit(drive, monkeypatch):
+    """The compiled Delta table (the microstep player's hot path) against the numpy
+    reference, on random phases over many cycles, whole steps and signed zeros: exact."""
+    from piezo_env.physics import compiled
+
+    rng = np.random.default_rng(0)
+    phase = np.concatenate([rng.uniform(-200.0, 200.0, 3999), np.arange(-8.0, 8.0, 1 / 64),
+                            [0.0, -0.0, 3.0]]).reshape(-1, 7)
+    fast = drive.channels_at_phase(phase)
+    monkeypatch.setattr(compiled, "_delta_channels", None)
+    ref = drive.channels_at_phase(phase)
+    assert fast.shape == ref.shape == (*phase.shape, 4)
+    np.testing.assert_array_equal(fast, ref)
