@@ -97,6 +97,9 @@ reproduce-closedloop: $(STAMP)
 	$(BIN)/piezo-eval $(foreach s,$(CL_SEEDS),$(CL_RUNS)/position_seed$(s)) \
 	  $(foreach s,$(CL_TRACK_SEEDS),$(CL_RUNS)/tracking_seed$(s)) --replicas 8 --out $(CL_RESULTS)
 	$(BIN)/python -m agents.studies.settle_floor --json $(CL_RESULTS)/settle_floor.json
+	$(BIN)/python -m agents.studies.tracking_floor --results $(CL_RESULTS)/results.json \
+	  --json $(CL_RESULTS)/tracking_floor.json
+	$(BIN)/python -m agents.studies.step_length --json $(CL_RESULTS)/step_length.json
 
 # The speed ceiling of any open-loop drive under the driver limits (evidence on the targets):
 # the free-tip ceiling estimate and a direct optimisation of four independent channel

@@ -148,11 +148,14 @@ def main(argv=None) -> int:
                     help="speed caps, multiples of the top speed (default 1,2,4)")
     ap.add_argument("--baseline", type=float, default=None,
                     help="the tuned PMD loop's mean metric [m/s], for the ratios (default: "
-                         "results/closedloop/results.json's, when present)")
+                         "--results' tracking summary, when present)")
+    ap.add_argument("--results", default="results/closedloop/results.json",
+                    help="piezo-eval's results.json to take the baseline from (default "
+                         "results/closedloop/results.json)")
     args = ap.parse_args(argv)
     caps = [float(x) for x in args.caps.split(",") if x.strip()]
     base = args.baseline
-    res_path = Path("results/closedloop/results.json")
+    res_path = Path(args.results)
     if base is None and res_path.exists():
         summ = json.loads(res_path.read_text())["tasks"]["tracking"]["summary"]
         base = summ["pmd"]["rms_error_after_change_mean_mps"]
