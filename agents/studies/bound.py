@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -683,9 +682,9 @@ def main(argv=None) -> int:
               f"{d['fraction_full_difference_rate_b']:.2f}")
     print(f"done in {out['seconds']:.0f} s")
     if a.json:
-        a.json.parent.mkdir(parents=True, exist_ok=True)
-        a.json.write_text(json.dumps(out, indent=1))
-        print(f"written {a.json}")
+        from agents.studies import write_json
+
+        write_json(a.json, out)
     return 0
 
 
