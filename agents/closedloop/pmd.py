@@ -238,6 +238,12 @@ class _Batched:
                 cands = (self.names[role],) if role in self.names else cands
                 self._index[role] = find_entry(self.observation_names, cands, role)
 
+    def reads(self, observation_names: Sequence[str]) -> bool:
+        """True when every entry the controller reads is among ``observation_names``."""
+        names = tuple(observation_names)
+        return all(any(c in names for c in ((self.names[r],) if r in self.names else cands))
+                   for r, (cands, _) in self._roles.items())
+
     def _read(self, obs, role: str) -> np.ndarray:
         """The ``role`` entries (N,) of observations (N, D), in SI units."""
         if not self._index:

@@ -35,7 +35,6 @@ from pathlib import Path
 import numpy as np
 
 from .evaluate import TASK_IDS, move_cases, run_cases, track_cases
-from .heuristics import JogMicrostep
 from .pmd import PMDController, PMDGains, PMDSpeedController, PMDSpeedGains
 
 __all__ = [
@@ -320,10 +319,13 @@ def save_tuned(result: TuneResult, path=None, extra: Mapping | None = None) -> P
     })
     if extra:
         data.update(extra)
+    from agents.rl.checkpoints import atomic_write
+
     p.parent.mkdir(parents=True, exist_ok=True)
     head = (f"# Closed-loop baseline of the {result.task} task (agents.closedloop), tuned by\n"
             "# agents.closedloop.tuning.tune_pmd; the evaluation's default controller.\n")
-    p.write_text(head + yaml.safe_dump(_plain(data), sort_keys=False))
+    text = (head + yaml.safe_dump(_plain(data), sort_keys=False)).encode()
+    atomic_write(p, lambda f: f.write(text))  # the file is the old one or the new, whole
     return p
 
 
@@ -346,15 +348,15 @@ def load_gains(task: str = "position", path=None):
 
 
 def baseline(task: str = "position", kind: str = "pmd", path=None):
-    """The stored baseline controller of ``task``: kind 'pmd' (the tuned PMD loop) or, for
-    the position task, 'jog' (:class:`JogMicrostep` with its stored settings). Bind it to an
-    env (``.bind(env)``) or hand it to :func:`~agents.closedloop.evaluate.run_cases`."""
-    if kind == "pmd":
-        g = load_gains(task, path)
-        return PMDController(g) if task == "position" else PMDSpeedController(g)
-    if kind == "jog" and task == "position":
-        return JogMicrostep(**load_tuned(task, path).get("jog", {}))
-    raise ValueError(f"no baseline {kind!r} for task {task!r}")
+    """The stored baseline controller of ``task``: a kind of
+    :data:`agents.closedloop.baselines.BASELINES` ('pmd': the tuned PMD loop; for the
+    position task also 'jog', :class:`~agents.closedloop.heuristics.JogMicrostep`, and
+    'above', the load-aware :class:`~agents.closedloop.approach.FromAbove`), with its
+    stored settings. Bind it to an env (``.bind(env)``) or hand it to
+    :func:`~agents.closedloop.evaluate.run_cases`."""
+    from .baselines import make
+
+    return make(task, kind, path=path)
 
 
 def main(argv=None) -> int:

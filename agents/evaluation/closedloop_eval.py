@@ -16,7 +16,9 @@ episode per case on the nominal motor (domain randomisation off):
   or :class:`~agents.closedloop.PMDSpeedController` with the gains in
   ``configs/closedloop/``);
 * for the position task, the jog heuristic (``jog``: :class:`~agents.closedloop.JogMicrostep`
-  with its stored settings).
+  with its stored settings) and, when the runs observe the load, the load-aware approach
+  from above (``above``: :class:`~agents.closedloop.FromAbove`); every baseline of
+  :data:`agents.closedloop.BASELINES` whose observation entries the runs' env has.
 
 Position set: moves of 1, 10, 100 and 200 um, lifting (+) and lowering (-), under 0, 2, 4
 and 6 N (``--loads`` replaces the loads, ``--direction`` keeps one direction). Tracking
@@ -53,6 +55,7 @@ from typing import Any
 import numpy as np
 
 from agents.closedloop import case_sets
+from agents.closedloop.baselines import labels as baseline_labels
 from agents.closedloop.case_sets import CASE_SETS
 from agents.closedloop.evaluate import (
     HELD_OUT_MOVES,
@@ -85,15 +88,15 @@ __all__ = [
 CLOSED_LOOP_TASKS = {"PiezoLegsPosition-v0": "position", "PiezoLegsSpeed-v0": "tracking"}
 """The closed-loop env ids and their task."""
 
-BASELINE_LABELS = {
-    "position": {"pmd": "PMD target mode (tuned)", "jog": "jog + microstep"},
-    "tracking": {"pmd": "PMD speed mode (tuned)"},
-}
-"""The baselines of each task: controller name -> label."""
+BASELINE_LABELS = {task: baseline_labels(task) for task in ("position", "tracking")}
+"""The baselines of each task (:data:`agents.closedloop.baselines.BASELINES`): controller
+name -> label."""
 
 COLUMNS = {
     "controller": "'ppo' (or 'ppo:<run>' for several runs), or a baseline: 'pmd' (the tuned "
-                  "PMD loop of the task), 'jog' (jog + microstep, position task only)",
+                  "PMD loop of the task), 'jog' (jog + microstep, position task only), "
+                  "'above' (jog + approach from above under heavy loads, position task, "
+                  "when the runs observe the load)",
     "label": "readable controller name",
     "task": "'position' or 'tracking'",
     "case": "the held-out case, e.g. 'lift 200 um, 6 N' or 'A, 2 N'",
@@ -147,6 +150,19 @@ def is_closed_loop(runs: Sequence[PolicyRun]) -> bool:
                         f"PiezoLegsSpeed-v0) with the top-speed task ({', '.join(odd)}): "
                         "evaluate them in separate piezo-eval calls")
     return True
+
+
+def _observation_names(env_id: str, env_kwargs: dict) -> tuple[str, ...]:
+    """The observation entries of ``env_id`` built with ``env_kwargs``."""
+    import gymnasium as gym
+
+    import piezo_env  # noqa: F401  (registers the ids)
+
+    env = gym.make(env_id, **env_kwargs)
+    try:
+        return tuple(env.unwrapped.core.task.observation_names)
+    finally:
+        env.close()
 
 
 def _env_kwargs(pr: PolicyRun) -> dict:
@@ -324,8 +340,13 @@ def _evaluate_task(task: str, runs: list[PolicyRun], policies: dict, loads, dire
     results: dict = {}
     labels: dict[str, str] = {}
     t0 = time.time()
+    names = _observation_names(env_id, base_kw)
     for b, label in BASELINE_LABELS[task].items():
-        results[b] = run_replicas(baseline(task, b), env_id, cases, replicas, dither,
+        controller = baseline(task, b)
+        if not controller.reads(names):
+            log(f"{task}: baseline {b} skipped (the runs' observation has no entry it reads)")
+            continue
+        results[b] = run_replicas(controller, env_id, cases, replicas, dither,
                                   env_kwargs=base_kw, record=record)
         labels[b] = label
     reps = f" x {replicas} replicas" if replicas > 1 else ""
@@ -352,7 +373,7 @@ def _evaluate_task(task: str, runs: list[PolicyRun], policies: dict, loads, dire
         learned_keys = learned
     by = ("direction", "load_n") if task == "position" else ("load_n",)
     per_load = {name: summarize(res.rows, by=by) for name, res in results.items()}
-    baselines = list(BASELINE_LABELS[task])
+    baselines = [b for b in BASELINE_LABELS[task] if b in results]
     tol = (base_kw.get("task_options") or {}).get("tolerance")
     if task == "position" and tol is None:
         from piezo_env.tasks.position import PositionOptions

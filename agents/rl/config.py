@@ -196,12 +196,15 @@ class ImitateConfig:
     error), then trains with PPO from that policy. The rollouts also set the
     VecNormalize statistics. They are env steps on top of ``total_timesteps``."""
 
-    baseline: Literal["none", "pmd"] = "none"
-    """'none': no imitation; 'pmd': the PMD loop of the task (target mode on
-    PiezoLegsPosition-v0, speed mode on PiezoLegsSpeed-v0)."""
+    baseline: Literal["none", "pmd", "jog", "above"] = "none"
+    """'none': no imitation; else a baseline of the task
+    (:data:`agents.closedloop.baselines.BASELINES`): 'pmd', the PMD loop (target mode on
+    PiezoLegsPosition-v0, speed mode on PiezoLegsSpeed-v0); on PiezoLegsPosition-v0 also
+    'jog' (jog + microstep) and 'above' (jog + approach from above under heavy loads; it
+    reads the load, so the env needs ``observe_load: true``)."""
     gains: dict[str, Any] = field(default_factory=dict)
-    """The baseline's gains (as ``residual.gains``); empty: the stored tuned gains,
-    written in here when the run starts."""
+    """The baseline's settings (for 'pmd' as ``residual.gains``); empty: the stored
+    settings (configs/closedloop/<task>.yaml), written in here when the run starts."""
     timesteps: int = 1_000_000
     """Env steps of baseline rollouts, summed over the envs, >= n_envs."""
     epochs: int = 40
@@ -546,6 +549,16 @@ def _check_ranges(cfg: TrainConfig, where: str) -> None:
              + " ('pmd' needs one of " + ", ".join(RESIDUAL_TASKS) + ")")
     need("imitate.baseline", im.baseline == "none" or r.baseline == "none",
          "'none' when residual.baseline is set (a residual policy starts as its baseline)")
+    if im.baseline != "none" and cfg.env_id in RESIDUAL_TASKS:
+        from agents.closedloop.baselines import kinds
+
+        allowed = kinds(RESIDUAL_TASKS[cfg.env_id])
+        need("imitate.baseline", im.baseline in allowed,
+             f"'none' or one of {list(allowed)} for env_id {cfg.env_id!r}")
+        if im.baseline == "above" and not cfg.env.get("observe_load"):
+            raise ConfigError(f"{where}: key 'env.observe_load' = "
+                              f"{cfg.env.get('observe_load')!r} is invalid: it must be true "
+                              "for imitate.baseline 'above' (it reads the load)")
     need("imitate.timesteps", im.timesteps >= cfg.n_envs, f"an integer >= n_envs = {cfg.n_envs}")
     need("imitate.epochs", 1 <= im.epochs <= 1000, "an integer in [1, 1000]")
     need("imitate.batch_size", im.batch_size >= 1, "an integer >= 1")
@@ -559,10 +572,10 @@ def _check_ranges(cfg: TrainConfig, where: str) -> None:
             raise ConfigError(f"{where}: key '{sec}.gains' is set but {sec}.baseline is "
                               "'none': there is no baseline to take them")
         if sc.gains:
-            from agents.closedloop.residual import baseline_gains
+            from agents.closedloop.baselines import settings_of
 
             try:
-                baseline_gains(RESIDUAL_TASKS[cfg.env_id], sc.gains)
+                settings_of(RESIDUAL_TASKS[cfg.env_id], sc.baseline, sc.gains)
             except (TypeError, ValueError) as err:
                 raise ConfigError(f"{where}: key '{sec}.gains': {err}") from None
 

@@ -31,12 +31,12 @@ __all__ = ["clone_term", "fit_mean_action", "imitate", "imitation_controller", "
 
 def imitation_controller(cfg: TrainConfig):
     """The config's baseline controller (unbound), or None for ``imitate.baseline: none``."""
-    from agents.closedloop.residual import baseline_controller
+    from agents.closedloop.baselines import make
 
     im = cfg.imitate
     if im.baseline == "none":
         return None
-    return baseline_controller(RESIDUAL_TASKS[cfg.env_id], im.gains)
+    return make(RESIDUAL_TASKS[cfg.env_id], im.baseline, im.gains)
 
 
 def rollouts(venv: Any, controller: Any, steps: int) -> tuple[np.ndarray, np.ndarray]:

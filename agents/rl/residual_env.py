@@ -30,11 +30,13 @@ def with_baseline_gains(cfg: TrainConfig) -> TrainConfig:
     config.yaml then holds the loop it trains on or imitates)."""
     import dataclasses
 
+    from agents.closedloop.baselines import settings_dict
+
     for sec in ("residual", "imitate"):
         r = getattr(cfg, sec)
         if r.baseline == "none" or r.gains:
             continue
-        gains = baseline_controller(RESIDUAL_TASKS[cfg.env_id]).gains.to_dict()
+        gains = settings_dict(RESIDUAL_TASKS[cfg.env_id], r.baseline)
         cfg = dataclasses.replace(cfg, **{sec: dataclasses.replace(r, gains=gains)})
     return cfg
 

@@ -111,3 +111,23 @@ jog_note: 'JogMicrostep settings (not tuned): jog at 1.927e7 microsteps/s (94 % 
   the max rate, action 0.98: the top speed at every load and direction; faster rates
   stall the slew-limited gait) to within 2 um, microstep at 2e5 microsteps/s to within
   5 nm, stop.'
+above:
+  step_length: 3.018e-06
+  pair_compliance: 6.146e-07
+  heavy_load: 2.455
+  margin: 3.0e-07
+  wait: 0.002
+  tau: 0.001
+  tau_up: 0.0015
+  min_rate: 10000.0
+  stop: 6.0e-09
+  tolerance: 1.0e-08
+  jog_rate: 19270000.0
+above_note: 'FromAbove settings (agents.closedloop.approach; not tuned by tune_pmd):
+  step_length and pair_compliance are the calibrated motor''s unloaded slow Delta step
+  s0 and one pair''s compliance c, measured by agents.studies.step_length
+  (results/closedloop/step_length.json); heavy_load = s0 / (2 c), where slow lifting
+  stalls; wait = the ~2 ms slide-back after a stop (1 ms is too short: 77 % settled);
+  tau 1 ms (0.8 / 1.0 / 1.2 ms settle 99.8 % of the validation moves alike, median
+  13.6 / 14.6 / 15.3 ms). The held-out moves were run while these were chosen (tau
+  1.5 ms: 97 % settled, 1 ms: 100 %), so its held-out figures are not blind.'

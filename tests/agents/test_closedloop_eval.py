@@ -117,12 +117,13 @@ def test_eval_position_run_writes_documented_files(position_run, tmp_path, capsy
     assert eval_main([str(position_run), "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "| pmd |" in printed and "| jog |" in printed and "| ppo |" in printed
+    assert "| above |" in printed  # the run observes the load, which FromAbove reads
     rows = list(csv.DictReader((out / "results.csv").open()))
     n = len(HELD_OUT_MOVES) * 2 * len(HELD_OUT_LOADS)
     by = {}
     for r in rows:
         by.setdefault(r["controller"], []).append(r)
-    assert set(by) == {"ppo", "pmd", "jog"}
+    assert set(by) == {"ppo", "pmd", "jog", "above"}
     assert all(len(v) == n for v in by.values())
     # the same cases, in the same order, for every controller
     assert [r["case"] for r in by["ppo"]] == [r["case"] for r in by["pmd"]]
@@ -130,12 +131,13 @@ def test_eval_position_run_writes_documented_files(position_run, tmp_path, capsy
     assert set(cl.COLUMNS) >= set(rows[0])
     res = json.loads((out / "results.json").read_text())
     t = res["tasks"]["position"]
-    assert set(t["summary"]) == {"ppo", "pmd", "jog"}
+    assert set(t["summary"]) == {"ppo", "pmd", "jog", "above"}
     for s in t["summary"].values():
         assert {"settled_fraction", "settle_time_median_s", "final_error_max_m",
                 "overshoot_max_m"} <= set(s)
-    assert set(t["ratios"]["ppo"]) == {"pmd", "jog"}
-    assert len(res["rows"]) == 3 * n
+    assert set(t["ratios"]["ppo"]) == {"pmd", "jog", "above"}
+    assert t["baselines"] == ["pmd", "jog", "above"]
+    assert len(res["rows"]) == 4 * n
     figs = [p for p in res["figures"] if "step_response_" in p]
     assert figs and all((out / p.split("/")[-1]).is_file() for p in figs)
 
