@@ -177,15 +177,18 @@ class ResidualConfig:
     clip(baseline(obs) + scale x action, -1, 1). The policy starts as the baseline (its
     initial mean action is near 0) and learns what the baseline gets wrong."""
 
-    baseline: Literal["none", "pmd"] = "none"
-    """'none': the policy acts alone; 'pmd': it corrects the PMD loop of the task (target
-    mode on PiezoLegsPosition-v0, speed mode on PiezoLegsSpeed-v0)."""
+    baseline: Literal["none", "pmd", "jog", "above"] = "none"
+    """'none': the policy acts alone; else it corrects a baseline of the task
+    (:data:`agents.closedloop.baselines.BASELINES`, as ``imitate.baseline``): 'pmd', the
+    PMD loop (target mode on PiezoLegsPosition-v0, speed mode on PiezoLegsSpeed-v0); on
+    PiezoLegsPosition-v0 also 'jog' and 'above' (which needs ``observe_load: true``)."""
     scale: float = 0.5
     """Env action units per unit of policy action, (0, 2]."""
     gains: dict[str, Any] = field(default_factory=dict)
-    """The baseline's gains (fields of PMDGains or PMDSpeedGains, SI units); empty: the
-    task's stored tuned gains (configs/closedloop/<task>.yaml), written in here when a
-    run starts, so that the run directory's config.yaml holds the loop it trained on."""
+    """The baseline's settings (for 'pmd' the fields of PMDGains or PMDSpeedGains, SI
+    units); empty: the task's stored settings (configs/closedloop/<task>.yaml), written in
+    here when a run starts, so that the run directory's config.yaml holds the loop it
+    trained on."""
 
 
 @dataclass
@@ -549,16 +552,19 @@ def _check_ranges(cfg: TrainConfig, where: str) -> None:
              + " ('pmd' needs one of " + ", ".join(RESIDUAL_TASKS) + ")")
     need("imitate.baseline", im.baseline == "none" or r.baseline == "none",
          "'none' when residual.baseline is set (a residual policy starts as its baseline)")
-    if im.baseline != "none" and cfg.env_id in RESIDUAL_TASKS:
+    for sec in ("residual", "imitate"):
+        kind = getattr(cfg, sec).baseline
+        if kind == "none" or cfg.env_id not in RESIDUAL_TASKS:
+            continue
         from agents.closedloop.baselines import kinds
 
         allowed = kinds(RESIDUAL_TASKS[cfg.env_id])
-        need("imitate.baseline", im.baseline in allowed,
+        need(f"{sec}.baseline", kind in allowed,
              f"'none' or one of {list(allowed)} for env_id {cfg.env_id!r}")
-        if im.baseline == "above" and not cfg.env.get("observe_load"):
+        if kind == "above" and not cfg.env.get("observe_load"):
             raise ConfigError(f"{where}: key 'env.observe_load' = "
                               f"{cfg.env.get('observe_load')!r} is invalid: it must be true "
-                              "for imitate.baseline 'above' (it reads the load)")
+                              f"for {sec}.baseline 'above' (it reads the load)")
     need("imitate.timesteps", im.timesteps >= cfg.n_envs, f"an integer >= n_envs = {cfg.n_envs}")
     need("imitate.epochs", 1 <= im.epochs <= 1000, "an integer in [1, 1000]")
     need("imitate.batch_size", im.batch_size >= 1, "an integer >= 1")
@@ -566,6 +572,8 @@ def _check_ranges(cfg: TrainConfig, where: str) -> None:
         lr = getattr(im, key)
         need(f"imitate.{key}", finite(lr) and 0 < lr <= 1, "in (0, 1]")
     need("imitate.keep_batches", 0 <= im.keep_batches <= 10000, "an integer in [0, 10000]")
+    need("imitate.keep_batches", im.keep_batches == 0 or im.baseline != "none",
+         "0 when imitate.baseline is 'none' (there is no cloning loss to keep)")
     for sec in ("residual", "imitate"):
         sc = getattr(cfg, sec)
         if sc.gains and sc.baseline == "none":

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from agents.closedloop.residual import Residual, baseline_controller
+from agents.closedloop.residual import Residual
 from agents.rl.config import RESIDUAL_TASKS, TrainConfig
 
 __all__ = ["ResidualVecEnv", "residual_of", "with_baseline_gains"]
@@ -20,8 +20,10 @@ def residual_of(cfg: TrainConfig, correction=None) -> Residual | None:
     r = cfg.residual
     if r.baseline == "none":
         return None
+    from agents.closedloop.baselines import make
+
     task = RESIDUAL_TASKS[cfg.env_id]
-    return Residual(baseline_controller(task, r.gains), r.scale, correction)
+    return Residual(make(task, r.baseline, r.gains), r.scale, correction)
 
 
 def with_baseline_gains(cfg: TrainConfig) -> TrainConfig:

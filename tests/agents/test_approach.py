@@ -145,13 +145,17 @@ def test_the_registry_builds_every_baseline_from_its_stored_settings():
             bad()
 
 
-def test_imitating_the_approach_from_above_needs_the_load_observed():
+def test_imitating_or_correcting_the_approach_from_above_needs_the_load_observed():
     pos = {"env_id": "PiezoLegsPosition-v0", "n_envs": 4}
     with pytest.raises(ConfigError, match="env.observe_load"):
         from_dict(dict(pos, imitate={"baseline": "above"}))
     with pytest.raises(ConfigError, match="imitate.baseline"):
         from_dict({"env_id": "PiezoLegsSpeed-v0", "n_envs": 4,
                    "imitate": {"baseline": "above"}})
+    with pytest.raises(ConfigError, match="residual.baseline"):
+        from_dict(dict(pos, residual={"baseline": "above"}))
+    with pytest.raises(ConfigError, match="imitate.keep_batches.*none"):
+        from_dict(dict(pos, imitate={"keep_batches": 4}))
     with pytest.raises(ConfigError, match="imitate.gains.*tua"):
         from_dict(dict(pos, env={"observe_load": True},
                        imitate={"baseline": "above", "gains": {"tua": 1.0}}))
@@ -162,3 +166,8 @@ def test_imitating_the_approach_from_above_needs_the_load_observed():
     assert isinstance(imitation_controller(cfg), FromAbove)
     full = with_baseline_gains(cfg)
     assert full.imitate.gains == settings_dict("position", "above")
+    from agents.rl.residual_env import residual_of
+
+    cfg = from_dict(dict(pos, env={"observe_load": True}, residual={"baseline": "above"}))
+    assert isinstance(residual_of(cfg).baseline, FromAbove)
+    assert with_baseline_gains(cfg).residual.gains == settings_dict("position", "above")
