@@ -49,23 +49,29 @@ def baseline_controller(task: str, gains: Mapping | None = None) -> _Batched:
 
 
 class Residual(_Batched):
-    """``baseline`` plus ``scale`` x ``correction``, for N envs at once.
+    """``baseline`` plus ``scale`` x ``correction``, clipped to +/- ``limit``, for N envs
+    at once.
 
     ``correction``: obs (N, D) -> actions (N, 1) in [-1, 1] (a policy), or None when the
     corrections are handed to :meth:`combine` directly (training). ``bind(env)``,
     ``reset(...)`` and ``predict`` are the baseline's (its state is the only state)."""
 
     def __init__(self, baseline: _Batched, scale: float,
-                 correction: Callable[[np.ndarray], np.ndarray] | None = None):
+                 correction: Callable[[np.ndarray], np.ndarray] | None = None,
+                 limit: float = 1.0):
         if not isinstance(baseline, _Batched):
             raise TypeError(f"baseline must be a controller of agents.closedloop, got "
                             f"{type(baseline).__name__}")
         scale = float(scale)
         if not (np.isfinite(scale) and 0.0 < scale <= 2.0):
             raise ValueError(f"scale = {scale!r} is invalid: it must be in (0, 2]")
+        limit = float(limit)
+        if not (np.isfinite(limit) and 0.0 < limit <= 1.0):
+            raise ValueError(f"limit = {limit!r} is invalid: it must be in (0, 1]")
         self.baseline = baseline
         self.scale = scale
         self.correction = correction
+        self.limit = limit
 
     @property
     def num_envs(self) -> int:
@@ -80,10 +86,11 @@ class Residual(_Batched):
 
     def combine(self, obs, correction) -> np.ndarray:
         """Env actions (N, 1) for observations (N, D) and corrections (N, 1) in [-1, 1]
-        (clipped first, as the env clips actions); steps the baseline's state once."""
+        (clipped first, as the env clips actions), the sum clipped to +/- ``limit``; steps
+        the baseline's state once."""
         base = self.baseline.act(obs)
         c = np.clip(np.asarray(correction, float).reshape(base.shape), -1.0, 1.0)
-        return np.clip(base + self.scale * c, -1.0, 1.0)
+        return np.clip(base + self.scale * c, -self.limit, self.limit)
 
     def act(self, obs) -> np.ndarray:
         if self.correction is None:

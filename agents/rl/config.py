@@ -184,6 +184,10 @@ class ResidualConfig:
     PiezoLegsPosition-v0 also 'jog' and 'above' (which needs ``observe_load: true``)."""
     scale: float = 0.5
     """Env action units per unit of policy action, (0, 2]."""
+    limit: float = 1.0
+    """Largest |action| the sum may command, (0, 1]. In the microstep mode the gait
+    collapses above action 0.98 (the top speed at every load, docs/drive_modes.md), so
+    0.98 keeps a correction from pushing a jog at 0.98 into the stall."""
     gains: dict[str, Any] = field(default_factory=dict)
     """The baseline's settings (for 'pmd' the fields of PMDGains or PMDSpeedGains, SI
     units); empty: the task's stored settings (configs/closedloop/<task>.yaml), written in
@@ -545,6 +549,7 @@ def _check_ranges(cfg: TrainConfig, where: str) -> None:
     need("eval.n_episodes", e.n_episodes >= 1, "an integer >= 1")
     r = cfg.residual
     need("residual.scale", finite(r.scale) and 0 < r.scale <= 2, "in (0, 2]")
+    need("residual.limit", finite(r.limit) and 0 < r.limit <= 1, "in (0, 1]")
     im = cfg.imitate
     for sec in ("residual", "imitate"):
         need(f"{sec}.baseline", getattr(cfg, sec).baseline == "none"

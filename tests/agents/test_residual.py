@@ -37,6 +37,23 @@ def test_combine_is_the_clipped_sum():
     np.testing.assert_array_equal(res.baseline.integral, ref.integral)
 
 
+def test_the_sum_is_clipped_to_the_limit():
+    """limit L: combine = clip(base + scale c, -L, L); L = 1 is the env's own clip."""
+    env = gym.make_vec("PiezoLegsPosition-v0", num_envs=4, **SHORT)
+    obs, _ = env.reset(seed=1)
+    ref = PMDController(load_gains("position")).bind(env)
+    res = Residual(PMDController(load_gains("position")), 1.0, limit=0.98).bind(env)
+    c = np.array([[1.0], [-1.0], [0.0], [0.01]])
+    for _ in range(3):
+        base = ref.act(obs)
+        out = res.combine(obs, c)
+        np.testing.assert_array_equal(out, np.clip(base + c, -0.98, 0.98))
+        assert np.all(np.abs(out) <= 0.98)
+    for bad in (0.0, 1.5, np.nan):
+        with pytest.raises(ValueError, match="limit"):
+            Residual(PMDController(), 0.5, limit=bad)
+
+
 def test_zero_correction_is_the_baseline_bit_for_bit():
     """Training VecEnv with zero actions == the PMD loop driving the same SB3 VecEnv."""
     kw = resolve.env_kwargs(from_dict({"env_id": "PiezoLegsPosition-v0", "env": dict(
@@ -76,6 +93,9 @@ def test_config_checks_name_the_key():
     with pytest.raises(ConfigError, match=r"residual.scale.*\(0, 2\]"):
         from_dict({"env_id": "PiezoLegsPosition-v0",
                    "residual": {"baseline": "pmd", "scale": 0.0}})
+    with pytest.raises(ConfigError, match=r"residual.limit.*\(0, 1\]"):
+        from_dict({"env_id": "PiezoLegsPosition-v0",
+                   "residual": {"baseline": "pmd", "limit": 1.2}})
     with pytest.raises(ConfigError, match="residual.gains.*kq"):
         from_dict({"env_id": "PiezoLegsPosition-v0",
                    "residual": {"baseline": "pmd", "gains": {"kq": 1.0}}})
