@@ -70,12 +70,13 @@ reproduce: $(STAMP)
 # The learned closed-loop controllers: three training seeds each of configs/ppo_position.yaml
 # and configs/ppo_tracking.yaml, and their evaluation against the tuned PMD baselines and
 # the jog heuristic on the fixed held-out sets, 8 dithered replicas per case
-# (docs/closedloop.md); the results (CSV,
-# JSON, figures) go to results/closedloop/. About 80 min (the trainings run one after
-# another: ~7 min per position seed with its behaviour cloning, ~20 min per tracking seed).
+# (docs/closedloop.md), the final models of each run; the results (CSV, JSON, figures) go
+# to results/closedloop/position/ and results/closedloop/tracking/, the studies' JSON to
+# results/closedloop/. About 90 min (the trainings run one after another: ~6 min per
+# position seed, ~20 min per tracking seed).
 # CL_TRAIN_ARGS adds piezo-train options to every training (a quick check:
 # make reproduce-closedloop CL_TRAIN_ARGS="--set total_timesteps=20000
-# --set ppo.policy_warmup=0 --set imitate.timesteps=6400" CL_RUNS=runs/clq
+# --set ppo.policy_warmup=0" CL_RUNS=runs/clq
 # CL_RESULTS=runs/clq/results).
 CL_SEEDS ?= 0 1 2
 CL_TRACK_SEEDS ?= 0 1 2
@@ -94,10 +95,12 @@ reproduce-closedloop: $(STAMP)
 	  $(BIN)/piezo-train --config configs/ppo_tracking.yaml --set seed=$$s $(CL_TRAIN_ARGS) \
 	    --out $(CL_RUNS)/tracking_seed$$s || exit 1; \
 	done
-	$(BIN)/piezo-eval $(foreach s,$(CL_SEEDS),$(CL_RUNS)/position_seed$(s)) \
-	  $(foreach s,$(CL_TRACK_SEEDS),$(CL_RUNS)/tracking_seed$(s)) --replicas 8 --out $(CL_RESULTS)
+	$(BIN)/piezo-eval $(foreach s,$(CL_SEEDS),$(CL_RUNS)/position_seed$(s)) --model final \
+	  --replicas 8 --out $(CL_RESULTS)/position
+	$(BIN)/piezo-eval $(foreach s,$(CL_TRACK_SEEDS),$(CL_RUNS)/tracking_seed$(s)) --model final \
+	  --replicas 8 --out $(CL_RESULTS)/tracking
 	$(BIN)/python -m agents.studies.settle_floor --json $(CL_RESULTS)/settle_floor.json
-	$(BIN)/python -m agents.studies.tracking_floor --results $(CL_RESULTS)/results.json \
+	$(BIN)/python -m agents.studies.tracking_floor --results $(CL_RESULTS)/tracking/results.json \
 	  --json $(CL_RESULTS)/tracking_floor.json
 	$(BIN)/python -m agents.studies.step_length --json $(CL_RESULTS)/step_length.json
 

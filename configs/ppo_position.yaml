@@ -2,8 +2,21 @@
 # a drawn target (1-200 um, log-uniform, both signs) under a drawn weight (0-6 N, observed)
 # and hold it within +/- 10 nm; one microstep-rate action every 100 us, 800 steps per
 # episode. The reward is the task's default (log10 error + in-band bonus, docs/tasks.md).
-# 3 M steps: ~5 min per seed on one core (~10 k steps/s with the numba backend), plus
-# ~2 min for the behaviour cloning.
+# The policy is a residual: the env gets clip(above(obs) + 0.5 a, -0.98, 0.98), where
+# `above` is agents.closedloop.FromAbove (jog, then a final approach from above under
+# heavy loads, where slow lifting walks the rod down; docs/closedloop.md) and a the
+# policy's correction. 3 M steps: ~5 min per seed on one core (~10 k steps/s with the
+# numba backend).
+# On the current model (validation moves, piezo-eval --cases validation --replicas 2,
+# final models unless noted; the rule fixed before: the higher pooled settled fraction
+# ships): the config before this one (behaviour cloning of the PMD loop, the cloning loss
+# kept), seed 0: 83 % settled (the loop alone 85 %); cloning FromAbove instead
+# (imitate.baseline above), best models: 84 / 50 / 83 % (the clone alone, before PPO:
+# 79 %: a memoryless policy cannot hold the loop's phases); a residual on FromAbove
+# (limit 1.0): 100 / 99 / 100 %, median settle 12.9 / 13.7 / 13.8 ms (FromAbove alone:
+# 100 %, 14.6 ms). On the held-out moves two of those three seeds pushed the 200 um lifts
+# under load into the collapsed gait above 0.98 (the sum clipped at 1.0) and stalled
+# there; limit 0.98 (this config) keeps the sum at or below the top speed's action.
 # The trials below were run before the driver's outputs were followed on a grid finer than
 # the physics step (docs/drive_modes.md, "Near the cap"); their numbers are from that
 # model, and the shipped runs were retrained on the current one.
@@ -71,6 +84,6 @@ policy:
   net_arch: [128, 128]
   activation_fn: tanh
   log_std_init: -2.5
-imitate: {baseline: pmd, timesteps: 1024000, epochs: 40, keep_batches: 40, keep_learning_rate: 3.0e-4}
+residual: {baseline: above, scale: 0.5, limit: 0.98}
 normalize: {obs: true, reward: true}
 eval: {freq: 250000, n_episodes: 8}

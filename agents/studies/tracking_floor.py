@@ -149,9 +149,9 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline", type=float, default=None,
                     help="the tuned PMD loop's mean metric [m/s], for the ratios (default: "
                          "--results' tracking summary, when present)")
-    ap.add_argument("--results", default="results/closedloop/results.json",
+    ap.add_argument("--results", default="results/closedloop/tracking/results.json",
                     help="piezo-eval's results.json to take the baseline from (default "
-                         "results/closedloop/results.json)")
+                         "results/closedloop/tracking/results.json)")
     args = ap.parse_args(argv)
     caps = [float(x) for x in args.caps.split(",") if x.strip()]
     base = args.baseline
