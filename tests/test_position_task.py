@@ -477,13 +477,13 @@ def test_pmd_loop_drives_a_hold_action_env_unheld():
     """The PMD loop bound to a hold_action env appends a hold entry of -1 (not held) to
     every action: its moves are bit for bit those it makes in the plain env."""
     from agents.closedloop import PMDController
-    from agents.closedloop.residual import baseline_gains
+    from agents.closedloop.tuning import load_gains
 
     kw = {"load_range": (2.0, 2.0), "observe_load": True, "episode_duration": SHORT}
     runs = []
     for hold in (False, True):
         env = gym.make(ID, hold_action=hold, **kw)
-        ctl = PMDController(baseline_gains("position")).bind(env)
+        ctl = PMDController(load_gains("position")).bind(env)
         obs, _ = env.reset(seed=5)
         xs = []
         for _ in range(40):

@@ -30,7 +30,6 @@ stall of slow lifting, s0 / (2 c). Batched over N envs like the PMD controllers.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -150,7 +149,3 @@ class FromAbove(_Batched):
         obs = np.atleast_2d(np.asarray(obs, float))
         return self.to_action(self.rate_from(self._read(obs, "error"),
                                              self._read(obs, "load")))
-
-    def replace(self, **kw) -> FromAbove:
-        """A copy with some settings replaced (unbound)."""
-        return FromAbove(dataclasses.replace(self.settings, **kw))

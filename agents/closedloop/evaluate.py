@@ -42,6 +42,7 @@ __all__ = [
     "track_cases",
     "track_draws",
     "as_policy",
+    "observation_names",
     "run_cases",
     "evaluate_controller",
     "summarize",
@@ -217,6 +218,20 @@ def _apply_cases(core, cases) -> None:
 
 def _metric_keys(task_name: str) -> tuple[str, ...]:
     return POSITION_METRICS if task_name == "position" else TRACKING_METRICS
+
+
+def observation_names(env_id: str, env_kwargs: Mapping | None = None) -> tuple[str, ...]:
+    """The observation entries of ``env_id`` built with ``env_kwargs`` (for
+    :meth:`~agents.closedloop.pmd._Batched.reads`: can a controller run on that env?)."""
+    import gymnasium as gym
+
+    import piezo_env  # noqa: F401  (registers the ids)
+
+    env = gym.make(env_id, **dict(env_kwargs or {}))
+    try:
+        return tuple(env.unwrapped.core.task.observation_names)
+    finally:
+        env.close()
 
 
 def run_cases(controller, env_id: str, cases: Sequence, *, env_kwargs: Mapping | None = None,

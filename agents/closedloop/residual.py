@@ -11,41 +11,13 @@ controller evaluated is the one trained.
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 
 import numpy as np
 
-from .pmd import PMDController, PMDGains, PMDSpeedController, PMDSpeedGains, _Batched
+from .pmd import _Batched
 
-__all__ = ["Residual", "baseline_controller", "baseline_gains"]
-
-_GAINS = {"position": PMDGains, "tracking": PMDSpeedGains}
-_CONTROLLERS = {"position": PMDController, "tracking": PMDSpeedController}
-
-
-def baseline_gains(task: str, gains: Mapping | None = None):
-    """The PMD gains of ``task`` ('position' or 'tracking'): ``gains`` (a mapping of the
-    gain set's fields, checked; unknown names raise ValueError naming them) or, when empty,
-    the task's stored tuned gains."""
-    if task not in _GAINS:
-        raise ValueError(f"task = {task!r} has no PMD baseline; allowed: {list(_GAINS)}")
-    if not gains:
-        from .tuning import load_gains
-
-        return load_gains(task)
-    cls = _GAINS[task]
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(gains) - names)
-    if unknown:
-        raise ValueError(f"unknown gain(s) {unknown} for {cls.__name__}; allowed: "
-                         f"{sorted(names)}")
-    return cls(**dict(gains))
-
-
-def baseline_controller(task: str, gains: Mapping | None = None) -> _Batched:
-    """The PMD loop of ``task`` with :func:`baseline_gains` (unbound: bind it to an env)."""
-    return _CONTROLLERS[task](baseline_gains(task, gains))
+__all__ = ["Residual"]
 
 
 class Residual(_Batched):

@@ -15,10 +15,8 @@ episode per case on the nominal motor (domain randomisation off):
 * the tuned PMD baseline of the task (``pmd``: :class:`~agents.closedloop.PMDController`
   or :class:`~agents.closedloop.PMDSpeedController` with the gains in
   ``configs/closedloop/``);
-* for the position task, the jog heuristic (``jog``: :class:`~agents.closedloop.JogMicrostep`
-  with its stored settings) and, when the runs observe the load, the load-aware approach
-  from above (``above``: :class:`~agents.closedloop.FromAbove`); every baseline of
-  :data:`agents.closedloop.BASELINES` whose observation entries the runs' env has.
+* the task's other baselines in :data:`agents.closedloop.BASELINES` whose observation
+  entries the runs' env has (position: ``jog``, ``above`` when the load is observed).
 
 Position set: moves of 1, 10, 100 and 200 um, lifting (+) and lowering (-), under 0, 2, 4
 and 6 N (``--loads`` replaces the loads, ``--direction`` keeps one direction). Tracking
@@ -62,6 +60,7 @@ from agents.closedloop.evaluate import (
     HELD_OUT_PROFILES,
     POSITION_METRICS,
     TRACKING_METRICS,
+    observation_names,
     summarize,
 )
 from agents.closedloop.replicas import DEFAULT_DITHER, check_replicas, run_replicas
@@ -94,9 +93,7 @@ name -> label."""
 
 COLUMNS = {
     "controller": "'ppo' (or 'ppo:<run>' for several runs), or a baseline: 'pmd' (the tuned "
-                  "PMD loop of the task), 'jog' (jog + microstep, position task only), "
-                  "'above' (jog + approach from above under heavy loads, position task, "
-                  "when the runs observe the load)",
+                  "PMD loop), 'jog' (jog + microstep), 'above' (approach from above)",
     "label": "readable controller name",
     "task": "'position' or 'tracking'",
     "case": "the held-out case, e.g. 'lift 200 um, 6 N' or 'A, 2 N'",
@@ -150,19 +147,6 @@ def is_closed_loop(runs: Sequence[PolicyRun]) -> bool:
                         f"PiezoLegsSpeed-v0) with the top-speed task ({', '.join(odd)}): "
                         "evaluate them in separate piezo-eval calls")
     return True
-
-
-def _observation_names(env_id: str, env_kwargs: dict) -> tuple[str, ...]:
-    """The observation entries of ``env_id`` built with ``env_kwargs``."""
-    import gymnasium as gym
-
-    import piezo_env  # noqa: F401  (registers the ids)
-
-    env = gym.make(env_id, **env_kwargs)
-    try:
-        return tuple(env.unwrapped.core.task.observation_names)
-    finally:
-        env.close()
 
 
 def _env_kwargs(pr: PolicyRun) -> dict:
@@ -340,11 +324,11 @@ def _evaluate_task(task: str, runs: list[PolicyRun], policies: dict, loads, dire
     results: dict = {}
     labels: dict[str, str] = {}
     t0 = time.time()
-    names = _observation_names(env_id, base_kw)
+    names = observation_names(env_id, base_kw)
     for b, label in BASELINE_LABELS[task].items():
         controller = baseline(task, b)
         if not controller.reads(names):
-            log(f"{task}: baseline {b} skipped (the runs' observation has no entry it reads)")
+            log(f"{task}: baseline {b} skipped (the runs do not observe what it reads)")
             continue
         results[b] = run_replicas(controller, env_id, cases, replicas, dither,
                                   env_kwargs=base_kw, record=record)

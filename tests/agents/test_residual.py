@@ -13,8 +13,9 @@ import yaml
 
 import piezo_env  # noqa: F401
 from agents.closedloop import PMDController, load_gains, run_cases
+from agents.closedloop.baselines import make, settings_of
 from agents.closedloop.evaluate import held_out_cases
-from agents.closedloop.residual import Residual, baseline_controller, baseline_gains
+from agents.closedloop.residual import Residual
 from agents.rl import resolve
 from agents.rl.config import ConfigError, from_dict
 from agents.rl.residual_env import ResidualVecEnv, residual_of, with_baseline_gains
@@ -115,5 +116,5 @@ def test_runs_record_the_gains_they_train_on():
     assert yaml.safe_load(yaml.safe_dump(full.to_dict()))["residual"]["gains"]
     assert with_baseline_gains(full) is full
     assert residual_of(from_dict({"env_id": "PiezoLegs-v0"})) is None
-    assert baseline_gains("position", {"kp": 10.0}).kp == 10.0
-    assert type(baseline_controller("tracking")).__name__ == "PMDSpeedController"
+    assert settings_of("position", "pmd", {"kp": 10.0}).kp == 10.0
+    assert type(make("tracking", "pmd")).__name__ == "PMDSpeedController"
