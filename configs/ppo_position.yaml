@@ -56,9 +56,10 @@
 #   settled 0.629 / 0.647 / 0.728, 0.668 pooled, against 0.482 for the config before
 #   (the rule, fixed before: the higher pooled settled fraction ships). PPO trades away
 #   the clone's hold from above on the lifts under load.
-# * this config: the same, with the cloning loss kept during PPO (imitate.keep_batches
-#   40, decaying to 0 over training): validation 0.969 / 0.978 / 0.902, 0.949 pooled
-#   (the tuned loop 0.929), median settle 14.5 ms (the loop 14.6 ms).
+# * the config before this one: the same, with the cloning loss kept during PPO
+#   (imitate: {baseline: pmd, timesteps: 1024000, epochs: 40, keep_batches: 40,
+#   keep_learning_rate: 3.0e-4}): validation 0.969 / 0.978 / 0.902, 0.949 pooled (the
+#   tuned loop 0.929), median settle 14.5 ms (the loop 14.6 ms).
 env_id: PiezoLegsPosition-v0
 env:
   load_range: [0.0, 6.0]
