@@ -35,6 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from piezo_env.physics.microstep import MICROSTEPS_PER_STEP
+
 from .pmd import ERROR_NAMES, MAX_RATE, _Batched, _GainsBase
 
 __all__ = ["ApproachSettings", "FromAbove", "START", "JOG_UP", "WAIT", "DOWN", "UP", "HOLD",
@@ -45,8 +47,6 @@ START, JOG_UP, WAIT, DOWN, UP, HOLD = 0, 1, 2, 3, 4, 5
 
 LOAD_NAMES = ("load_n",)
 """Observation entries that hold the hanging weight [N]."""
-
-MICROSTEPS = 8192.0
 
 
 @dataclass(frozen=True)
@@ -109,11 +109,6 @@ class FromAbove(_Batched):
         self.settings = settings
         super().__init__(observation_names, num_envs, dt, max_rate, rate_curve, names)
 
-    @property
-    def gains(self) -> ApproachSettings:
-        """The settings (the name the PMD loops use, for the imitation and residual code)."""
-        return self.settings
-
     def rate_from(self, error, load) -> np.ndarray:
         """Position errors e = target - reading (N,) [m] and loads (N,) [N] -> rates (N,)
         [microsteps/s]; advances the phases."""
@@ -137,8 +132,8 @@ class FromAbove(_Batched):
         ph = np.where((ph == HOLD) & (u > s.tolerance), DOWN, ph)
         self.phase = ph.astype(float)
         self.timer = tm
-        ml_down = (s.step_length + 2.0 * cl) / MICROSTEPS
-        ml_up = np.maximum(s.step_length - 2.0 * cl, 0.2 * s.step_length) / MICROSTEPS
+        ml_down = (s.step_length + 2.0 * cl) / MICROSTEPS_PER_STEP
+        ml_up = np.maximum(s.step_length - 2.0 * cl, 0.2 * s.step_length) / MICROSTEPS_PER_STEP
         down = np.clip(u / (s.tau * ml_down), s.min_rate, s.jog_rate)
         up = np.clip(-u / (s.tau_up * ml_up), s.min_rate, s.jog_rate)
         self.rate = np.select([ph == JOG_UP, ph == DOWN, ph == UP], [s.jog_rate, -down, up],

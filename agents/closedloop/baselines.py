@@ -17,7 +17,7 @@ from .approach import ApproachSettings, FromAbove
 from .heuristics import JogMicrostep
 from .pmd import PMDController, PMDGains, PMDSpeedController, PMDSpeedGains
 
-__all__ = ["Baseline", "BASELINES", "kinds", "labels", "settings_of", "make"]
+__all__ = ["Baseline", "BASELINES", "kinds", "labels", "settings_of", "settings_dict", "make"]
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from agents.studies import write_json
+from piezo_env.physics.microstep import MICROSTEPS_PER_STEP
 
 __all__ = ["ENV_ID", "QUASI_STATIC_RATE", "LOADS", "ACTIONS", "make_core", "one_pair_sag",
            "quasi_static_steps", "speed_curve", "lift_thresholds", "main"]
@@ -135,7 +136,7 @@ def quasi_static_steps(loads: Sequence[float], env_kwargs: dict | None = None,
     L* = s0 / (2 c)."""
     loads = _check_loads(loads)
     core = make_core(2 * loads.size, env_kwargs)
-    max_rate = core.player.max_rate / 8192.0  # steps/s
+    max_rate = core.player.max_rate / MICROSTEPS_PER_STEP  # steps/s
     if not 0.0 < rate <= 0.01 * max_rate:
         raise ValueError(f"rate = {rate!r} steps/s is invalid: quasi-static means (0, "
                          f"{0.01 * max_rate:g}] steps/s (1 % of the largest rate)")
@@ -170,7 +171,7 @@ def speed_curve(loads: Sequence[float] = LOADS, actions: Sequence[float] = ACTIO
     nl, na = loads.size, acts.size
     core = make_core(2 * nl * na, env_kwargs)
     period = core.config.control_period
-    f = acts ** core.config.rate_curve * core.player.max_rate / 8192.0  # steps/s
+    f = acts ** core.config.rate_curve * core.player.max_rate / MICROSTEPS_PER_STEP  # steps/s
     cycles = np.maximum(2, np.ceil(WINDOW * f))
     start = np.maximum(1.0 / f, 0.005)
     k0 = np.round(start / period).astype(int)

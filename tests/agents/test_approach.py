@@ -17,7 +17,6 @@ from agents.closedloop.approach import (
     DOWN,
     HOLD,
     JOG_UP,
-    MICROSTEPS,
     UP,
     WAIT,
     ApproachSettings,
@@ -26,6 +25,7 @@ from agents.closedloop.approach import (
 from agents.closedloop.baselines import kinds, labels, make, settings_dict, settings_of
 from agents.closedloop.evaluate import MoveCase
 from agents.rl.config import ConfigError, from_dict
+from piezo_env.physics.microstep import MICROSTEPS_PER_STEP as MICROSTEPS
 
 S = ApproachSettings()
 DT = 1e-4
