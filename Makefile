@@ -103,6 +103,7 @@ reproduce-closedloop: $(STAMP)
 	$(BIN)/python -m agents.studies.tracking_floor --results $(CL_RESULTS)/tracking/results.json \
 	  --json $(CL_RESULTS)/tracking_floor.json
 	$(BIN)/python -m agents.studies.step_length --json $(CL_RESULTS)/step_length.json
+	$(BIN)/python -m agents.studies.lift_overshoot --json $(CL_RESULTS)/lift_overshoot.json
 
 # The speed ceiling of any open-loop drive under the driver limits (evidence on the targets):
 # the free-tip ceiling estimate and a direct optimisation of four independent channel
