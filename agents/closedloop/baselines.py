@@ -39,7 +39,7 @@ BASELINES: dict[str, dict[str, Baseline]] = {
     "position": {
         "pmd": Baseline("PMD target mode (tuned)", PMDController, PMDGains, "gains"),
         "jog": Baseline("jog + microstep", JogMicrostep, None, "jog"),
-        "above": Baseline("jog + approach from above (load-aware)", FromAbove,
+        "above": Baseline("hover above, stop, climb (load-aware)", FromAbove,
                           ApproachSettings, "above"),
     },
     "tracking": {

@@ -302,6 +302,12 @@ class _Batched:
     def act(self, obs) -> np.ndarray:  # pragma: no cover - subclasses
         raise NotImplementedError
 
+    def correctable(self) -> np.ndarray:
+        """(N,) bool: where a residual correction may act on the action of the last
+        ``act`` (:class:`~agents.closedloop.residual.Residual` with ``gate``); every env
+        unless a controller says otherwise."""
+        return np.ones(self.num_envs, bool)
+
     def __call__(self, obs) -> np.ndarray:
         return self.act(obs)
 

@@ -1,9 +1,13 @@
-"""Residual control: a learned correction on top of the PMD loop.
+"""Residual control: a learned correction on top of a closed-loop baseline.
 
-The env gets ``clip(baseline(obs) + scale x correction(obs), -1, 1)`` in the microstep
-action mode, where ``baseline`` is the tuned PMD loop of the task (target mode for
-positioning, speed mode for tracking) and ``correction`` a policy's action in [-1, 1]
-(residual policy learning: Johannink et al. 2019, Silver et al. 2018). The same
+The env gets ``clip(baseline(obs) + scale x correction(obs), -limit, limit)`` in the
+microstep action mode, where ``baseline`` is one of the task's loops
+(:data:`agents.closedloop.baselines.BASELINES`: the tuned PMD loop, or on the position task
+the jog heuristic or :class:`~agents.closedloop.approach.FromAbove`) and ``correction`` a
+policy's action in [-1, 1] (residual policy learning: Johannink et al. 2019, Silver et al.
+2018). With ``gate`` the correction is zeroed wherever the baseline's ``correctable()`` is
+False (FromAbove: in the period that lands its stop, while it holds, and in the last
+micrometre of its hover). The same
 :class:`Residual` object combines the actions during training (inside
 :class:`agents.rl.residual_env.ResidualVecEnv`) and in the evaluation, so the learned
 controller evaluated is the one trained.
@@ -30,7 +34,7 @@ class Residual(_Batched):
 
     def __init__(self, baseline: _Batched, scale: float,
                  correction: Callable[[np.ndarray], np.ndarray] | None = None,
-                 limit: float = 1.0):
+                 limit: float = 1.0, gate: bool = False):
         if not isinstance(baseline, _Batched):
             raise TypeError(f"baseline must be a controller of agents.closedloop, got "
                             f"{type(baseline).__name__}")
@@ -44,6 +48,9 @@ class Residual(_Batched):
         self.scale = scale
         self.correction = correction
         self.limit = limit
+        if not isinstance(gate, bool):
+            raise ValueError(f"gate = {gate!r} is invalid: it must be true or false")
+        self.gate = gate
 
     @property
     def num_envs(self) -> int:
@@ -62,6 +69,8 @@ class Residual(_Batched):
         the baseline's state once."""
         base = self.baseline.act(obs)
         c = np.clip(np.asarray(correction, float).reshape(base.shape), -1.0, 1.0)
+        if self.gate:  # the baseline says where it takes no correction
+            c = np.where(self.baseline.correctable()[:, None], c, 0.0)
         return np.clip(base + self.scale * c, -self.limit, self.limit)
 
     def act(self, obs) -> np.ndarray:

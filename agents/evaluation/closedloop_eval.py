@@ -93,7 +93,8 @@ name -> label."""
 
 COLUMNS = {
     "controller": "'ppo' (or 'ppo:<run>' for several runs), or a baseline: 'pmd' (the tuned "
-                  "PMD loop), 'jog' (jog + microstep), 'above' (approach from above)",
+                  "PMD loop), 'jog' (jog + microstep), 'above' (FromAbove: hover above, "
+                  "stop, climb)",
     "label": "readable controller name",
     "task": "'position' or 'tracking'",
     "case": "the held-out case, e.g. 'lift 200 um, 6 N' or 'A, 2 N'",

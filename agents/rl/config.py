@@ -188,6 +188,11 @@ class ResidualConfig:
     """Largest |action| the sum may command, (0, 1]. In the microstep mode the gait
     collapses above action 0.98 (the top speed at every load, docs/drive_modes.md), so
     0.98 keeps a correction from pushing a jog at 0.98 into the stall."""
+    gate: bool = False
+    """Corrections act only where the baseline takes them (its ``correctable()``): 'above'
+    takes none in the period that lands its stop, while it holds, or in the last
+    micrometre of its hover, so its overshoot and final error are kept; 'pmd' and 'jog'
+    take them everywhere."""
     gains: dict[str, Any] = field(default_factory=dict)
     """The baseline's settings (for 'pmd' the fields of PMDGains or PMDSpeedGains, SI
     units); empty: the task's stored settings (configs/closedloop/<task>.yaml), written in
@@ -207,7 +212,7 @@ class ImitateConfig:
     """'none': no imitation; else a baseline of the task
     (:data:`agents.closedloop.baselines.BASELINES`): 'pmd', the PMD loop (target mode on
     PiezoLegsPosition-v0, speed mode on PiezoLegsSpeed-v0); on PiezoLegsPosition-v0 also
-    'jog' (jog + microstep) and 'above' (jog + approach from above under heavy loads; it
+    'jog' (jog + microstep) and 'above' (hover, stop and climb under heavy loads; it
     reads the load, so the env needs ``observe_load: true``)."""
     gains: dict[str, Any] = field(default_factory=dict)
     """The baseline's settings (for 'pmd' as ``residual.gains``); empty: the stored
@@ -550,6 +555,7 @@ def _check_ranges(cfg: TrainConfig, where: str) -> None:
     r = cfg.residual
     need("residual.scale", finite(r.scale) and 0 < r.scale <= 2, "in (0, 2]")
     need("residual.limit", finite(r.limit) and 0 < r.limit <= 1, "in (0, 1]")
+    need("residual.gate", isinstance(r.gate, bool), "true or false")
     im = cfg.imitate
     for sec in ("residual", "imitate"):
         need(f"{sec}.baseline", getattr(cfg, sec).baseline == "none"

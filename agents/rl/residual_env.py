@@ -23,7 +23,7 @@ def residual_of(cfg: TrainConfig, correction=None) -> Residual | None:
     from agents.closedloop.baselines import make
 
     task = RESIDUAL_TASKS[cfg.env_id]
-    return Residual(make(task, r.baseline, r.gains), r.scale, correction, r.limit)
+    return Residual(make(task, r.baseline, r.gains), r.scale, correction, r.limit, r.gate)
 
 
 def with_baseline_gains(cfg: TrainConfig) -> TrainConfig:

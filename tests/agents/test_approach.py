@@ -1,10 +1,12 @@
 """agents.closedloop.approach.FromAbove and the registry of closed-loop baselines.
 
-Oracles: the controller's phase rules (module docstring) on raw signals; its approach law
-on the plant it assumes, where the closed form is a geometric decay (an integrator
-x_{k+1} = x_k + r_k l dt with r_k = u_k / (tau l) gives u_{k+1} = u_k (1 - dt / tau));
-and, on the simulated motor, the mechanism it is built on: under a heavy load the move is
-finished from above, inside the task's +/- 10 nm band.
+Oracles: the controller's phase rules (module docstring) on raw signals, with the table
+count checked against the microsteps the periods played; its approach law on the plant it
+assumes, where the closed form is a geometric decay (an integrator x_{k+1} = x_k + r_k l dt
+with r_k = u_k / (tau l) gives u_{k+1} = u_k (1 - dt / tau)); and, on the simulated motor,
+the mechanism it is built on: under a heavy load the move is finished at rest inside the
+task's +/- 10 nm band, and a lift passes the target by no less than the overshoot floor
+of agents.studies.lift_overshoot and no more than the hover height above it.
 """
 
 from __future__ import annotations
@@ -14,9 +16,10 @@ import pytest
 
 from agents.closedloop import BASELINES, baseline, run_cases
 from agents.closedloop.approach import (
+    CLIMB,
     DOWN,
     HOLD,
-    JOG_UP,
+    HOVER,
     UP,
     WAIT,
     ApproachSettings,
@@ -35,27 +38,76 @@ def _ctrl(n=1, settings=S):
     return FromAbove(settings, num_envs=n, dt=DT)
 
 
-def test_heavy_lift_jogs_up_past_the_slide_back_waits_then_comes_down():
+def test_a_heavy_lift_hovers_near_the_stall_rate_corrected_towards_the_hover_height():
+    c = _ctrl(3)
+    load = np.full(3, 6.0)
+    u_h = S.pair_compliance * 6.0 - 0.5 * S.step_length + S.margin
+    np.testing.assert_allclose(c.hover_height(load), u_h, rtol=1e-12)
+    r_s = S.stall_rate_slope * (6.0 - S.stall_rate_load)
+    np.testing.assert_allclose(c.stall_rate(load), r_s, rtol=1e-12)
+    # far below: the jog rate; 0.1 um below u_h, moving up at 0.1 mm/s: the linear law;
+    # far above: walking down at the floor (hovering already: a rod that starts above
+    # the target comes down instead)
+    c.phase[1:] = HOVER
+    u = np.array([-1e-5, u_h - 1e-7, u_h + 2e-6])
+    v = np.array([0.0, 1e-4, 0.0])
+    r = c.rate_from(-u, load, v, played=np.zeros(3))
+    np.testing.assert_array_equal(c.phase, [HOVER] * 3)
+    lin = r_s + (1e-7 - S.hover_damping * 1e-4) / (S.tau_hover * S.rate_gain)
+    np.testing.assert_allclose(r, [S.jog_rate, lin, S.hover_floor * r_s], rtol=1e-12)
+    # corrections (a gated residual) only far below the hover height
+    np.testing.assert_array_equal(c.correctable(), [True, False, False])
+
+
+def test_it_stops_on_the_stop_phase_by_its_own_count_waits_then_climbs():
     c = _ctrl()
     load = np.array([6.0])
-    over = S.pair_compliance * 6.0 + S.margin
-    assert c.rate_from(np.array([1e-6]), load)[0] == S.jog_rate  # below: jog up
-    assert c.phase[0] == JOG_UP
-    assert c.rate_from(np.array([-0.5 * over]), load)[0] == S.jog_rate  # not high enough
-    # c L + margin above: stop and wait `wait` (20 periods) for the slide-back
-    n_wait = round(S.wait / DT)
-    for _ in range(n_wait - 1):
-        assert c.rate_from(np.array([-over]), load)[0] == 0.0
-        assert c.phase[0] == WAIT
-    r = c.rate_from(np.array([-over]), load)[0]  # waited: come down, proportionally
-    assert c.phase[0] == DOWN
-    ml = (S.step_length + 2 * S.pair_compliance * 6.0) / MICROSTEPS
-    assert r == pytest.approx(-min(over / (S.tau * ml), S.jog_rate), rel=1e-12)
-    # within `stop` above the target: hold; out of the band below: jog again
-    assert c.rate_from(np.array([-0.5 * S.stop]), load)[0] == 0.0 and c.phase[0] == HOLD
-    assert c.rate_from(np.array([-0.5 * S.stop]), load)[0] == 0.0
-    assert c.rate_from(np.array([2 * S.tolerance]), load)[0] == S.jog_rate
-    assert c.phase[0] == JOG_UP
+    u_h = float(c.hover_height(load)[0])
+    e = np.array([-u_h])  # hovering steadily at the hover height
+    c.phase[:] = HOVER
+    played, table = 0.0, 0.0
+    for _ in range(200):
+        r = c.rate_from(e, load, np.zeros(1), played=np.array([played]))[0]
+        table += played * DT
+        assert c.table[0] == pytest.approx(table, rel=1e-12)
+        played = r
+        if c.phase[0] == WAIT:
+            break
+    assert c.phase[0] == WAIT
+    assert not c.correctable()[0]  # a gated residual leaves the landing alone
+    # the landing period plays exactly up to the stop phase
+    end = (table + played * DT) / MICROSTEPS
+    assert end % 1.0 == pytest.approx(S.stop_phase, abs=1e-9)
+    for _ in range(round(S.wait / DT) - 1):  # rate 0 for the wait
+        assert c.rate_from(np.array([5e-7]), load, np.zeros(1), np.array([played]))[0] == 0.0
+        played = 0.0
+    assert c.correctable()[0]  # the wait takes corrections
+    r = c.rate_from(np.array([5e-7]), load, np.zeros(1), np.zeros(1))[0]
+    assert c.phase[0] == CLIMB  # 0.5 um below after the slide-back: climb
+    assert c.correctable()[0]
+    assert r == pytest.approx(min(5e-7 / (S.tau_up * S.climb_microstep), S.climb_rate))
+    # a drop of more than `drop` below the climb's best height: a hand-over, hover again
+    c.rate_from(np.array([4e-7]), load, np.zeros(1), np.array([r]))
+    c.rate_from(np.array([4e-7 + 1.01 * S.drop]), load, np.zeros(1), np.array([r]))
+    assert c.phase[0] == HOVER
+
+
+def test_a_climb_holds_inside_the_band_once_the_rod_stops_rising():
+    c = _ctrl()
+    load = np.array([4.0])
+    c.phase[:] = CLIMB
+    c.best[:] = -1e-6
+    for e in (8e-9, 7e-9):  # rising, inside the band but not yet within `stop`
+        c.rate_from(np.array([e]), load, np.zeros(1), np.zeros(1))
+        assert c.phase[0] == CLIMB
+    c.rate_from(np.array([7.5e-9]), load, np.zeros(1), np.zeros(1))  # the top: hold
+    assert c.phase[0] == HOLD
+    assert not c.correctable()[0]
+    # out of the band below: under a heavy load, hover (the climb's phase is unknown)
+    c.rate_from(np.array([2 * S.tolerance]), load, np.zeros(1), np.zeros(1))
+    assert c.phase[0] == HOVER
+    c.rate_from(np.array([-2 * S.tolerance]), load, np.zeros(1), np.zeros(1))
+    assert c.phase[0] == HOVER  # only the stop ends a hover
 
 
 def test_light_loads_approach_from_either_side_and_the_hold_rearms():
@@ -101,9 +153,10 @@ def test_the_approach_down_decays_geometrically_on_the_plant_it_assumes():
 
 def test_under_heavy_loads_it_settles_moves_the_pmd_loop_does_not():
     # slow lifting walks the rod down above ~2.5 N (tests/agents/test_step_length.py): the
-    # PID's final approach from below fails there, the approach from above finishes the
+    # PID's final approach from below fails there; hover, stop and climb finishes the
     # moves inside the task's +/- 10 nm band
-    cases = [MoveCase(1e-6, 6.0), MoveCase(1e-5, 6.0), MoveCase(-1e-6, 4.0)]
+    cases = [MoveCase(1e-6, 6.0), MoveCase(1e-5, 6.0), MoveCase(1e-5, 4.0),
+             MoveCase(-1e-6, 4.0)]
     kw = {"observe_load": True}
     above = run_cases(baseline("position", "above"), "PiezoLegsPosition-v0", cases,
                       env_kwargs=kw).rows
@@ -111,18 +164,24 @@ def test_under_heavy_loads_it_settles_moves_the_pmd_loop_does_not():
                     env_kwargs=kw).rows
     assert all(r["settled"] and r["final_error_m"] <= 1e-8 for r in above)
     assert not all(r["settled"] for r in pmd)
-    # the lifts overshoot by about the slide-back c L + margin, no more than twice it
-    for r, c in zip(above, cases, strict=True):
-        if c.move > 0:
-            assert r["overshoot_m"] <= 2 * (S.pair_compliance * c.load + S.margin)
+    # a lift passes the target by at least the overshoot floor of the stop profiles
+    # (agents.studies.lift_overshoot: 2.12 um at 6 N, 0.90 um at 4 N, less 0.05 um for
+    # the grid's resolution) and by no more than the hover height + 0.2 um (the hover's
+    # ripple and the stop's own period)
+    floor = {6.0: 2.12e-6, 4.0: 0.90e-6}
+    c = FromAbove()
+    for r, case in zip(above, cases, strict=True):
+        if case.move > 0:
+            u_h = float(c.hover_height(np.array([case.load]))[0])
+            assert floor[case.load] - 5e-8 <= r["overshoot_m"] <= u_h + 2e-7
 
 
 def test_it_needs_the_load_in_the_observation():
     c = FromAbove()
-    assert c.reads(("position_error_um", "load_n"))
-    assert not c.reads(("position_error_um", "velocity_mm_s"))
+    assert c.reads(("position_error_um", "velocity_mm_s", "prev_action", "load_n"))
+    assert not c.reads(("position_error_um", "velocity_mm_s", "prev_action"))
     with pytest.raises(ValueError, match="load"):
-        c._set_names(("position_error_um",))
+        c._set_names(("position_error_um", "velocity_mm_s", "prev_action"))
 
 
 def test_the_registry_builds_every_baseline_from_its_stored_settings():

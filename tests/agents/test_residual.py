@@ -38,6 +38,36 @@ def test_combine_is_the_clipped_sum():
     np.testing.assert_array_equal(res.baseline.integral, ref.integral)
 
 
+def test_a_gated_residual_leaves_the_loop_alone_where_it_takes_no_correction():
+    """gate: combine = base where the baseline's correctable() is False, the clipped sum
+    elsewhere; FromAbove takes none while it holds."""
+    from agents.closedloop.approach import DOWN, HOLD, FromAbove
+
+    env = gym.make_vec("PiezoLegsPosition-v0", num_envs=4, **SHORT)
+    obs, _ = env.reset(seed=1)
+    obs = np.array(obs, float)
+    names = env.unwrapped.core.task.observation_names
+    obs[:2, names.index("position_error_um")] = 0.0  # on target: envs 0 and 1 keep holding
+    obs[2:, names.index("position_error_um")] = -5.0  # 5 um above: envs 2 and 3 come down
+    phases = np.array([HOLD, HOLD, DOWN, DOWN], float)
+    ref = FromAbove().bind(env)
+    ref.phase[:] = phases
+    base = ref.act(obs)
+    np.testing.assert_array_equal(ref.correctable(), [False, False, True, True])
+    c = np.full((4, 1), 0.3)
+    res = Residual(FromAbove(), 0.5, gate=True).bind(env)
+    res.baseline.phase[:] = phases
+    np.testing.assert_array_equal(res.combine(obs, c),
+                                  np.where([[False], [False], [True], [True]],
+                                           np.clip(base + 0.15, -1, 1), base))
+    # ungated, the same state takes the correction everywhere
+    res = Residual(FromAbove(), 0.5).bind(env)
+    res.baseline.phase[:] = phases
+    np.testing.assert_array_equal(res.combine(obs, c), np.clip(base + 0.15, -1, 1))
+    with pytest.raises(ValueError, match="gate"):
+        Residual(FromAbove(), 0.5, gate="yes")
+
+
 def test_the_sum_is_clipped_to_the_limit():
     """limit L: combine = clip(base + scale c, -L, L); L = 1 is the env's own clip."""
     env = gym.make_vec("PiezoLegsPosition-v0", num_envs=4, **SHORT)
@@ -97,6 +127,9 @@ def test_config_checks_name_the_key():
     with pytest.raises(ConfigError, match=r"residual.limit.*\(0, 1\]"):
         from_dict({"env_id": "PiezoLegsPosition-v0",
                    "residual": {"baseline": "pmd", "limit": 1.2}})
+    with pytest.raises(ConfigError, match="residual.gate.*bool"):
+        from_dict({"env_id": "PiezoLegsPosition-v0",
+                   "residual": {"baseline": "pmd", "gate": 1}})
     with pytest.raises(ConfigError, match="residual.gains.*kq"):
         from_dict({"env_id": "PiezoLegsPosition-v0",
                    "residual": {"baseline": "pmd", "gains": {"kq": 1.0}}})
