@@ -2,21 +2,30 @@
 # a drawn target (1-200 um, log-uniform, both signs) under a drawn weight (0-6 N, observed)
 # and hold it within +/- 10 nm; one microstep-rate action every 100 us, 800 steps per
 # episode. The reward is the task's default (log10 error + in-band bonus, docs/tasks.md).
-# The policy is a residual: the env gets clip(above(obs) + 0.5 a, -0.98, 0.98), where
-# `above` is agents.closedloop.FromAbove (jog, then a final approach from above under
-# heavy loads, where slow lifting walks the rod down; docs/closedloop.md) and a the
-# policy's correction. 3 M steps: ~5 min per seed on one core (~10 k steps/s with the
-# numba backend).
-# On the current model (validation moves, piezo-eval --cases validation --replicas 2,
-# final models unless noted; the rule fixed before: the higher pooled settled fraction
-# ships): the config before this one (behaviour cloning of the PMD loop, the cloning loss
-# kept), seed 0: 83 % settled (the loop alone 85 %); cloning FromAbove instead
-# (imitate.baseline above), best models: 84 / 50 / 83 % (the clone alone, before PPO:
-# 79 %: a memoryless policy cannot hold the loop's phases); a residual on FromAbove
-# (limit 1.0): 100 / 99 / 100 %, median settle 12.9 / 13.7 / 13.8 ms (FromAbove alone:
-# 100 %, 14.6 ms). On the held-out moves two of those three seeds pushed the 200 um lifts
-# under load into the collapsed gait above 0.98 (the sum clipped at 1.0) and stalled
-# there; limit 0.98 (this config) keeps the sum at or below the top speed's action.
+# The policy is a gated residual: the env gets clip(above(obs) + 0.5 a, -0.98, 0.98),
+# where `above` is agents.closedloop.FromAbove (under heavy loads: hover above the target
+# near the stall rate, stop on table phase 0.9, climb back by microsteps; docs/closedloop.md)
+# and a the policy's correction, zeroed where the loop takes none (residual.gate: while it
+# lands its stop, holds, or hovers within 1 um of its hover height). 3 M steps: ~5 min per
+# seed on one core (~10 k steps/s with the numba backend).
+# On the current model and loop (validation moves, piezo-eval --cases validation
+# --replicas 2, final models; the rule fixed before: the higher pooled settled fraction
+# ships, the median settle time breaks a tie):
+# * ungated: 98 / 99 / 100 % settled, median settle 13.3 / 13.6 / 12.8 ms, worst final
+#   error 2.1 um / 13 nm / 3.7 nm, worst overshoot 2.57 / 2.68 / 2.52 um (the PMD loop:
+#   85 %, 13.2 ms, 2.61 um; FromAbove alone: 100 %, 15.8 ms, 9.9 nm, 2.39 um);
+# * gated also while it waits after the stop and climbs: 100 / 100 / 100 %, 16.5 / 15.8 /
+#   15.4 ms (no faster than the loop alone);
+# * gated as shipped: 100 / 100 / 100 %, 14.3 / 14.4 / 15.5 ms, worst final error 9.5 nm,
+#   worst overshoot 2.39 um.
+# Before the loop's hover-stop-climb version (it jogged past the slide-back and came down
+# from above), the residual on it settled 98 / 98 / 100 % of the validation moves with
+# limit 0.98 and 100 / 99 / 100 % with limit 1.0; on the held-out moves two of the three
+# limit-1.0 seeds pushed the 200 um lifts under load into the collapsed gait above 0.98
+# and stalled there, so limit 0.98 keeps the sum at or below the top speed's action.
+# Earlier still, behaviour cloning of the PMD loop (the cloning loss kept), seed 0: 83 %;
+# cloning the loop's first version then PPO: 84 / 50 / 83 % (a memoryless policy cannot
+# hold the loop's phases).
 # The trials below were run before the driver's outputs were followed on a grid finer than
 # the physics step (docs/drive_modes.md, "Near the cap"); their numbers are from that
 # model, and the shipped runs were retrained on the current one.
@@ -85,6 +94,6 @@ policy:
   net_arch: [128, 128]
   activation_fn: tanh
   log_std_init: -2.5
-residual: {baseline: above, scale: 0.5, limit: 0.98}
+residual: {baseline: above, scale: 0.5, limit: 0.98, gate: true}
 normalize: {obs: true, reward: true}
 eval: {freq: 250000, n_episodes: 8}

@@ -9,7 +9,7 @@ env:
     observe_log_velocity: true
 n_envs: 64
 total_timesteps: 3000000
-seed: 1
+seed: 2
 device: cpu
 torch_threads: 1
 checkpoint_freq: 1000000
@@ -57,12 +57,26 @@ residual:
   baseline: above
   scale: 0.5
   limit: 0.98
+  gate: true
   gains:
     step_length: 3.018e-06
     pair_compliance: 6.146e-07
     heavy_load: 2.455
-    margin: 3.0e-07
+    stall_rate_slope: 1705000.0
+    stall_rate_load: 1.747
+    margin: 2.5e-07
+    rate_gain: 3.0e-10
+    tau_hover: 0.001
+    hover_damping: 0.0005
+    hover_floor: 0.5
+    hover_band: 1.5e-07
+    hover_speed: 0.0005
+    stop_phase: 0.9
     wait: 0.002
+    climb_microstep: 5.8e-10
+    climb_rate: 409600.0
+    lock_window: 1.0e-06
+    drop: 2.0e-07
     tau: 0.001
     tau_up: 0.0015
     min_rate: 10000.0
