@@ -24,8 +24,8 @@ lifts at rest; the smallest P - R (R the rest after the stop) is the smallest sl
 What it is not: a proof over every possible drive. The family covers abrupt stops, ramps
 from 0.5 to 4 ms and every stop phase at 1/24 of a cycle; a controller that keeps
 walking at the stall rate can stay near the target without a stop, but its position
-ripples by 50 to 150 nm peak to peak (measured at 4 and 6 N), so it does not hold within
-10 nm. docs/drive_modes.md ("Under load") discusses the result.
+ripples by 60 to 230 nm peak to peak at 3-6 N (:func:`stall_ripple`), so it does not
+hold within 10 nm. docs/drive_modes.md ("Under load") discusses the result.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from agents.studies.step_length import REST, make_core
 from piezo_env.physics.microstep import MICROSTEPS_PER_STEP
 
 __all__ = ["StopProfile", "LOADS", "JOG_ACTION", "WAIT", "CLIMB_RATE", "profile_grid",
-           "play_stops", "floors", "main"]
+           "play_stops", "floors", "stall_ripple", "main"]
 
 LOADS = (3.0, 4.0, 5.0, 6.0)
 """Hanging weights of the study [N] (all above the stall of slow lifting)."""
@@ -203,6 +203,50 @@ def floors(loads: Sequence[float], profiles: Sequence[StopProfile], result: dict
     return rows
 
 
+def stall_ripple(loads: Sequence[float], offsets: Sequence[float] = (-0.01, 0.0, 0.01),
+                 env_kwargs: dict | None = None, seconds: float = 0.03) -> dict:
+    """How still a rod walking at about the stall rate stays: per load [N] and action
+    offset from the stall action (the stall-rate line of
+    :class:`~agents.closedloop.approach.ApproachSettings`), after a 3 ms jog and 10 ms at
+    that action, the mean speed [m/s] and the peak-to-peak of the 100 us samples about
+    their straight-line trend [m] over ``seconds``: ``speed_mps`` and ``ripple_m`` (L, O),
+    and ``actions`` (L, O)."""
+    from agents.closedloop.approach import ApproachSettings
+
+    loads = np.asarray(loads, float).reshape(-1)
+    if loads.size == 0 or not np.all(np.isfinite(loads) & (loads >= 3.0) & (loads <= 12.0)):
+        raise ValueError(f"loads = {loads!r} is invalid: each must be in [3, 12] N (the "
+                         "stall-rate line is fitted at 3-6 N)")
+    offs = np.asarray(offsets, float).reshape(-1)
+    if offs.size == 0 or not np.all(np.abs(offs) <= 0.2):
+        raise ValueError(f"offsets = {offsets!r} is invalid: each must be in [-0.2, 0.2]")
+    if not 0.005 <= seconds <= 1.0:
+        raise ValueError(f"seconds = {seconds!r} is invalid: it must be in [0.005, 1] s")
+    st = ApproachSettings()
+    nl, no = loads.size, offs.size
+    core = make_core(nl * no, env_kwargs)
+    period, r_max, curve = core.config.control_period, core.player.max_rate, \
+        core.config.rate_curve
+    stall = (st.stall_rate_slope * (loads - st.stall_rate_load) / r_max) ** (1.0 / curve)
+    acts = np.clip(stall[:, None] + offs[None, :], 0.0, 1.0)
+    core.set_load(np.arange(nl * no), np.repeat(loads, no))
+    for a, steps in ((0.0, REST), (JOG_ACTION, 3e-3), (None, 0.01)):
+        act = np.full(nl * no, a) if a is not None else acts.reshape(-1)
+        for _ in range(int(round(steps / period))):
+            core.step(act[:, None])
+    xs = []
+    for _ in range(int(round(seconds / period))):
+        core.step(acts.reshape(-1, 1))
+        xs.append(core.state.rod_x.copy())
+    xs = np.asarray(xs)
+    k = np.arange(xs.shape[0])
+    fit = np.polynomial.polynomial.polyfit(k, xs, 1)  # (2, N)
+    resid = xs - (fit[0][None, :] + fit[1][None, :] * k[:, None])
+    return {"loads_n": loads, "actions": acts,
+            "speed_mps": (fit[1] / period).reshape(nl, no),
+            "ripple_m": (resid.max(axis=0) - resid.min(axis=0)).reshape(nl, no)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the results here")
@@ -221,10 +265,18 @@ def main(argv=None) -> int:
               + " ".join(f"{r['floor_by_jog_m'][j] * 1e6:>11.2f}" for j in jogs)
               + f"  {p['jog_time'] * 1e3:g}, {p['ramp_time'] * 1e3:g}, {p['end_action']:g}, "
               f"{p['stop_phase']:.3f}")
+    rip = stall_ripple(LOADS)
+    print("walking at about the stall action (offsets -0.01, 0, +0.01): mean speed [mm/s], "
+          "ripple peak to peak [nm]")
+    for i, ld in enumerate(LOADS):
+        print(f"{ld:>8.1f} " + "  ".join(
+            f"a {rip['actions'][i, j]:.3f}: {rip['speed_mps'][i, j] * 1e3:+.3f}, "
+            f"{rip['ripple_m'][i, j] * 1e9:.0f}" for j in range(rip['actions'].shape[1])))
     if args.json:
         write_json(args.json, {"loads_n": list(LOADS), "profiles": len(profiles),
                                "wait_s": WAIT, "climb_rate_steps_per_s": CLIMB_RATE,
-                               "jog_action": JOG_ACTION, "floors": rows})
+                               "jog_action": JOG_ACTION, "floors": rows,
+                               "stall_walk": {k: v.tolist() for k, v in rip.items()}})
     return 0
 
 

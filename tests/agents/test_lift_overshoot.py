@@ -47,6 +47,18 @@ def test_every_profile_stops_on_its_phase_and_rests_before_the_climb(reduced):
     assert res["peak_m"].shape == (2, len(profiles))
 
 
+def test_a_rod_walking_at_the_stall_rate_stays_put_on_average_but_ripples():
+    # the stall-rate line of FromAbove (a fit of the speed curve's zeros, within 0.5 %):
+    # at its action the mean speed is within 0.02 mm/s of 0 (an action 0.01 higher or
+    # lower moves the rod by 0.03-0.1 mm/s); the position ripples by more than the
+    # +/- 10 nm band, so walking is no way to hold
+    r = lo.stall_ripple([4.0, 6.0])
+    assert np.all(np.abs(r["speed_mps"][:, 1]) < 2e-5)
+    assert np.all(r["speed_mps"][:, 0] < r["speed_mps"][:, 1])
+    assert np.all(r["speed_mps"][:, 2] > r["speed_mps"][:, 1])
+    assert np.all(r["ripple_m"] > 2e-8)
+
+
 def test_bad_input_is_refused_before_any_work():
     for kw, match in (({"jog_time": 0.0}, "jog_time"), ({"ramp_time": -1e-3}, "ramp_time"),
                       ({"end_action": 1.5}, "end_action"), ({"stop_phase": 1.0}, "stop_phase")):
@@ -64,3 +76,7 @@ def test_bad_input_is_refused_before_any_work():
         lo.play_stops([6.0], good, climb_rate=1e4)
     with pytest.raises(ValueError, match="phases"):
         lo.profile_grid(phases=0)
+    with pytest.raises(ValueError, match="loads"):
+        lo.stall_ripple([2.0])
+    with pytest.raises(ValueError, match="offsets"):
+        lo.stall_ripple([6.0], offsets=(0.5,))
