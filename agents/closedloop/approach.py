@@ -202,9 +202,9 @@ class FromAbove(_Batched):
         u_h = self.hover_height(load)
         ph = np.where(ph == START, np.where(u > 0.0, DOWN, np.where(heavy, HOVER, UP)), ph)
         # hover: stall rate + a correction towards u_h
-        hover = self.stall_rate(load) + (u_h - u - s.hover_damping * v) / (
-            s.tau_hover * s.rate_gain)
-        hover = np.clip(hover, s.hover_floor * self.stall_rate(load), s.jog_rate)
+        r_s = self.stall_rate(load)
+        hover = r_s + (u_h - u - s.hover_damping * v) / (s.tau_hover * s.rate_gain)
+        hover = np.clip(hover, s.hover_floor * r_s, s.jog_rate)
         steady = (ph == HOVER) & (np.abs(u - u_h) <= s.hover_band) & (np.abs(v) <= s.hover_speed)
         m = MICROSTEPS_PER_STEP
         gap = np.mod(s.stop_phase - np.mod(self.table, m) / m, 1.0) * m  # microsteps

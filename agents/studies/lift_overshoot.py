@@ -127,11 +127,10 @@ def play_stops(loads: Sequence[float], profiles: Sequence[StopProfile],
     if not 0.0 < climb_rate <= 0.01 * r_max / m:
         raise ValueError(f"climb_rate = {climb_rate!r} steps/s is invalid: quasi-static "
                          f"means (0, {0.01 * r_max / m:g}] steps/s")
-    col = np.tile
-    jog = col([p.jog_time for p in profiles], nl)
-    ramp = col([p.ramp_time for p in profiles], nl)
-    r_end = col([p.end_action ** curve * r_max for p in profiles], nl)
-    phase = col([p.stop_phase for p in profiles], nl)
+    jog = np.tile([p.jog_time for p in profiles], nl)
+    ramp = np.tile([p.ramp_time for p in profiles], nl)
+    r_end = np.tile([p.end_action ** curve * r_max for p in profiles], nl)
+    phase = np.tile([p.stop_phase for p in profiles], nl)
     r_jog = jog_action ** curve * r_max
     core.set_load(np.arange(n), np.repeat(loads, npf))
     zero = np.zeros((n, 1))
@@ -140,7 +139,6 @@ def play_stops(loads: Sequence[float], profiles: Sequence[StopProfile],
     x0 = core.state.rod_x.copy()
     wait_steps = int(round(wait / period))
     climb_steps = int(round(CLIMB_CYCLES / climb_rate / period))
-    climb_action = (climb_rate * m / r_max) ** (1.0 / curve)
     stopped_at = np.full(n, -1)  # the step at which the stop period was played
     peak = np.full(n, -np.inf)
     rest = np.full(n, np.nan)
@@ -163,7 +161,7 @@ def play_stops(loads: Sequence[float], profiles: Sequence[StopProfile],
         since = k - stopped_at
         in_climb = ~moving & (since > wait_steps)
         rate = np.where(moving, rate, np.where(in_climb, climb_rate * m, 0.0))
-        a = np.where(in_climb, climb_action, (rate / r_max) ** (1.0 / curve))
+        a = (rate / r_max) ** (1.0 / curve)
         core.step(a[:, None])
         x = core.state.rod_x - x0
         peak = np.where(moving | (since <= wait_steps), np.maximum(peak, x), peak)
@@ -207,11 +205,11 @@ def stall_ripple(loads: Sequence[float], offsets: Sequence[float] = (-0.01, 0.0,
                  env_kwargs: dict | None = None, seconds: float = 0.03) -> dict:
     """How still a rod walking at about the stall rate stays: per load [N] and action
     offset from the stall action (the stall-rate line of
-    :class:`~agents.closedloop.approach.ApproachSettings`), after a 3 ms jog and 10 ms at
+    :class:`~agents.closedloop.approach.FromAbove`), after a 3 ms jog and 10 ms at
     that action, the mean speed [m/s] and the peak-to-peak of the 100 us samples about
     their straight-line trend [m] over ``seconds``: ``speed_mps`` and ``ripple_m`` (L, O),
     and ``actions`` (L, O)."""
-    from agents.closedloop.approach import ApproachSettings
+    from agents.closedloop.approach import FromAbove
 
     loads = np.asarray(loads, float).reshape(-1)
     if loads.size == 0 or not np.all(np.isfinite(loads) & (loads >= 3.0) & (loads <= 12.0)):
@@ -222,12 +220,11 @@ def stall_ripple(loads: Sequence[float], offsets: Sequence[float] = (-0.01, 0.0,
         raise ValueError(f"offsets = {offsets!r} is invalid: each must be in [-0.2, 0.2]")
     if not 0.005 <= seconds <= 1.0:
         raise ValueError(f"seconds = {seconds!r} is invalid: it must be in [0.005, 1] s")
-    st = ApproachSettings()
     nl, no = loads.size, offs.size
     core = make_core(nl * no, env_kwargs)
     period, r_max, curve = core.config.control_period, core.player.max_rate, \
         core.config.rate_curve
-    stall = (st.stall_rate_slope * (loads - st.stall_rate_load) / r_max) ** (1.0 / curve)
+    stall = (FromAbove().stall_rate(loads) / r_max) ** (1.0 / curve)
     acts = np.clip(stall[:, None] + offs[None, :], 0.0, 1.0)
     core.set_load(np.arange(nl * no), np.repeat(loads, no))
     for a, steps in ((0.0, REST), (JOG_ACTION, 3e-3), (None, 0.01)):
