@@ -329,8 +329,8 @@ class PiezoLegsCore:
             freq, rate, duration, dur = None, None, c.control_period, self._period
             # the wiring feeds channels 0-3 to legs 1-2, then again 3-4
             elec = np.concatenate((volts, volts), axis=-1)
-        else:  # the ramp player writes the wiring's copies itself
-            elec, u1, clipped = self.player.play(a, self.u, self._copies)
+        else:  # the ramp itself: the backend plays it (with the wiring's copies)
+            elec, u1, clipped = self.player.ramp(a, self.u, self._copies)
             freq, rate, duration, dur = None, None, self.config.control_period, self._period
         st, out, energy, _ = rollout(self.model, self.state, elec, self.cond,
                                      backend=self._backend, rate=rate)

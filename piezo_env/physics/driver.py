@@ -29,6 +29,7 @@ import numpy as np
 
 from . import compiled
 from .drives import PeriodicDrive, batch_channels
+from .kernel import Ramp
 from .params import MotorParams
 from .scalars import const
 
@@ -87,6 +88,7 @@ class DriverLimits:
         return self.voltage_max - self.voltage_min
 
 
+_new = tuple.__new__  # (a named tuple without its constructor's checks)
 _F64 = np.dtype(np.float64)
 
 
@@ -156,25 +158,23 @@ class RampPlayer:
     """Physics steps per control period."""
 
     def __post_init__(self):
-        # play()'s constants (:mod:`.scalars`): 1, span / 2, voltage_min, -max_dv, max_dv,
-        # and the ramp's fractions j / n of the period at the inner substeps j = 1 .. n - 1
-        n = self.substeps
+        # ramp()'s constants (:mod:`.scalars`): 1, span / 2, voltage_min, -max_dv, max_dv
         object.__setattr__(self, "_consts", tuple(
             const(x) for x in (1.0, 0.5 * self.limits.span, self.limits.voltage_min,
-                               -self.max_dv, self.max_dv))
-            + (tuple(const(j / n) for j in range(1, n)),))
+                               -self.max_dv, self.max_dv)))
 
     @property
     def max_dv(self) -> float:
         """Largest voltage change over one control period [V]."""
         return self.slew_rate * self.control_period
 
-    def play(self, a: np.ndarray, u0: np.ndarray, copies: int = 1):
-        """Actions a (M, C) in [-1, 1] and outputs u0 (M, C) [V] -> (voltages at the
-        substep boundaries (substeps + 1, M, C) [V], outputs at the end (M, C), volts cut
-        off by the slew limit (M,)). ``copies`` k > 1: the voltages come out k times side
-        by side, (substeps + 1, M, k C) (the env's wiring feeds each channel to two legs)."""
-        one, half, vmin, neg_step, step, frac = self._consts
+    def ramp(self, a: np.ndarray, u0: np.ndarray, copies: int = 1):
+        """Actions a (M, C) in [-1, 1] and outputs u0 (M, C) [V] -> (the period's
+        :class:`~piezo_env.physics.kernel.Ramp`, outputs at the end (M, C), volts cut off
+        by the slew limit (M,)). ``copies`` k > 1: the ramp's voltages come out k times side
+        by side (the env's wiring feeds each channel to two legs); a backend's ``run``
+        takes the ramp itself."""
+        one, half, vmin, neg_step, step = self._consts
         if a.dtype is _F64:
             target = vmin + (a + one) * half  # action_to_voltage(a, self.limits)
         else:  # (float32 actions stay float32 there, as Python floats leave them)
@@ -182,15 +182,14 @@ class RampPlayer:
         d = target - u0
         dv = np.minimum(np.maximum(d, neg_step), step)  # np.clip, with less overhead
         clipped = np.add.reduce(np.abs(d - dv), 1)  # (target - u0 - dv).sum(axis=1)
-        n = self.substeps
-        m, c = u0.shape
-        volts = np.empty((n + 1, m, copies, c))
-        volts[0] = u0.reshape(m, 1, c)  # (each row into every copy: one broadcast copy)
-        for j in range(1, n):  # a few substeps; vectorised over motors and outputs
-            volts[j] = (u0 + dv * frac[j - 1]).reshape(m, 1, c)
-        u1 = u0 + dv
-        volts[n] = u1.reshape(m, 1, c)
-        return volts.reshape(n + 1, m, copies * c), u1, clipped
+        return _new(Ramp, (u0, dv, self.substeps, copies)), u0 + dv, clipped
+
+    def play(self, a: np.ndarray, u0: np.ndarray, copies: int = 1):
+        """Actions a (M, C) in [-1, 1] and outputs u0 (M, C) [V] -> (voltages at the
+        substep boundaries (substeps + 1, M, copies C) [V], outputs at the end (M, C),
+        volts cut off by the slew limit (M,)): :meth:`ramp`, its voltages spelled out."""
+        ramp, u1, clipped = self.ramp(a, u0, copies)
+        return ramp.voltages(), u1, clipped
 
 
 @lru_cache(maxsize=16)

@@ -40,7 +40,7 @@ from .params import GRAVITY, MotorParams
 from .reduction import DiscreteLeg, ReducedLeg, discretise, reduce_leg
 
 __all__ = ["N_LEGS", "N_ELECTRODES", "NEWTON_ITERATIONS", "NEWTON_MARGIN", "Conditions",
-    "MotorState", "StepOutputs", "MotorTables", "motor_tables"]
+    "MotorState", "StepOutputs", "Ramp", "MotorTables", "motor_tables"]
 
 N_LEGS = 4
 N_ELECTRODES = 8
@@ -85,6 +85,37 @@ class MotorState(NamedTuple):
     (M, 4, 2): minus the normal and friction forces on the rod."""
     damping_power: np.ndarray
     """Leg damping power at the end of the last step [W], (M,)."""
+
+
+class Ramp(NamedTuple):
+    """Electrode voltages that ramp linearly over one control period: the compact form of
+    the voltage array the ramp driver plays, which a backend's ``run`` takes in place of it
+    (the compiled backend then never builds the array).
+
+    Channel c goes from u0 to u0 + dv over ``substeps`` steps; at the step boundaries
+    j = 0 .. n it is u0, u0 + dv * (j / n) for 0 < j < n, u0 + dv; electrode e carries
+    channel e mod C (``copies`` = 8 / C for a backend: the wiring of four channels to eight
+    electrodes repeats the channels)."""
+
+    u0: np.ndarray
+    """Channel voltages at the start [V], (M, C), C = 4 or 8."""
+    dv: np.ndarray
+    """Change over the period [V], (M, C)."""
+    substeps: int
+    """Physics steps n of the period, >= 1."""
+    copies: int
+    """Times the C channels repeat side by side: C x copies voltages per motor."""
+
+    def voltages(self) -> np.ndarray:
+        """The voltages at the n + 1 step boundaries, (n + 1, M, copies x C) [V]."""
+        u0, dv, n, copies = self.u0, self.dv, self.substeps, self.copies
+        m, c = u0.shape
+        volts = np.empty((n + 1, m, copies, c))
+        volts[0] = u0.reshape(m, 1, c)  # (each row into every copy: one broadcast copy)
+        for j in range(1, n):  # a few substeps; vectorised over motors and channels
+            volts[j] = (u0 + dv * (j / n)).reshape(m, 1, c)
+        volts[n] = (u0 + dv).reshape(m, 1, c)
+        return volts.reshape(n + 1, m, copies * c)
 
 
 class StepOutputs(NamedTuple):

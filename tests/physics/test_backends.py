@@ -19,7 +19,7 @@ import pytest
 import piezo_env  # noqa: F401  (registers the ids)
 from piezo_env.physics import Trapezoid, friction, motor_tables, simulate
 from piezo_env.physics.backends import get_backend
-from piezo_env.physics.kernel import MotorTables, StepOutputs
+from piezo_env.physics.kernel import MotorTables, Ramp, StepOutputs
 from piezo_env.physics.params import calibrated_params
 from piezo_env.physics.simulate import DEFAULT_DT
 from piezo_env.validate import energy_balance
@@ -363,3 +363,94 @@ def test_shared_voltages_equal_the_per_motor_copy(backend):
                   electrodes=drive.electrodes)
     for name in StepOutputs._fields:
         np.testing.assert_array_equal(getattr(s1.outputs, name), getattr(s2.outputs, name))
+
+
+# --- the ramp form of the voltages and the leg map's schedule -----------------------------
+
+
+def _ramp(m, c, n, seed=0):
+    rng = np.random.default_rng(seed)
+    return Ramp(rng.uniform(-20.0, 40.0, (m, c)), rng.uniform(-3.0, 3.0, (m, c)), n, 8 // c)
+
+
+def test_ramp_voltages_closed_form():
+    """Ramp.voltages(): u0 at j = 0, u0 + dv * j / n inside, u0 + dv at j = n (the
+    definition, to rounding: 1 ulp of 40 V), electrode e carries channel e mod C."""
+    for c in (4, 8):
+        r = _ramp(5, c, 6, seed=c)
+        v = r.voltages()
+        assert v.shape == (7, 5, 8)
+        j = np.arange(7)[:, None, None] / 6.0
+        want = r.u0[None] + r.dv[None] * j
+        for e in range(8):
+            np.testing.assert_allclose(v[:, :, e], want[:, :, e % c], rtol=0, atol=1e-14 * 40)
+        np.testing.assert_array_equal(v[0], np.tile(r.u0, (1, 8 // c)))
+        np.testing.assert_array_equal(v[-1], np.tile(r.u0 + r.dv, (1, 8 // c)))
+
+
+def test_ramp_player_plays_its_ramp():
+    """RampPlayer.play = RampPlayer.ramp's voltages; the ramp ends at the outputs it
+    returns (u0 + dv), and dv respects the slew limit."""
+    from piezo_env.physics.driver import DriverLimits, RampPlayer
+
+    player = RampPlayer(DriverLimits(), slew_rate=2e5, control_period=5e-5, substeps=4)
+    rng = np.random.default_rng(2)
+    a, u0 = rng.uniform(-1, 1, (3, 4)), rng.uniform(0, 50, (3, 4))
+    ramp, u1, clipped = player.ramp(a, u0, 2)
+    volts, u1p, clippedp = player.play(a, u0, 2)
+    np.testing.assert_array_equal(volts, ramp.voltages())
+    np.testing.assert_array_equal(u1, u1p)
+    np.testing.assert_array_equal(clipped, clippedp)
+    np.testing.assert_array_equal(volts[-1], np.tile(u1, (1, 2)))
+    assert np.all(np.abs(ramp.dv) <= player.max_dv)
+
+
+@pytest.mark.parametrize("m", (1, 7, 1024))
+@pytest.mark.parametrize("c", (4, 8))
+def test_run_of_a_ramp_equals_the_run_of_its_voltages(m, c):
+    """Both backends take a Ramp; the compiled kernel plays it itself and gets bit for bit
+    the run of the spelled-out voltages (serial and parallel kernels), multi-rate."""
+    tables = motor_tables(CAL, DTS, "stiction")
+    cond = tables.conditions(m, load=np.linspace(0.0, 5.0, m))
+    rate = np.arange(m) % 2
+    st = tables.initial_state(m)
+    for n in (1, 5):
+        r = _ramp(m, c, n, seed=m + n)
+        for mod in (NB, NP):
+            a = mod.run(tables, st, r, cond, rate, record_every=1)
+            b = mod.run(tables, st, r.voltages(), cond, rate, record_every=1)
+            for name in b.records:
+                np.testing.assert_array_equal(a.records[name], b.records[name], err_msg=name)
+            for x, y in zip(a.state, b.state, strict=True):
+                np.testing.assert_array_equal(x, y)
+            np.testing.assert_array_equal(a.energy, b.energy)
+
+
+def test_bad_ramp_raises():
+    tables = motor_tables(CAL, DEFAULT_DT, "slip")
+    cond, st = tables.conditions(3), tables.initial_state(3)
+    for bad in (_ramp(2, 4, 3), _ramp(3, 4, 3)._replace(copies=1),
+                _ramp(3, 4, 3)._replace(dv=np.zeros((3, 8)))):
+        with pytest.raises(ValueError, match="ramp's u0 and dv must have shape"):
+            NB.run(tables, st, bad, cond)
+
+
+def test_lane_blocks_cover_every_term_once():
+    """The leg map's schedule: every non-zero W[row, col] is in exactly one lane, a column's
+    first lane (in block order) stores and later ones add, no block has more than
+    MAP_LANES lanes, and the tables' real maps are scheduled the same way."""
+    rng = np.random.default_rng(0)
+    real = motor_tables(CAL, DEFAULT_DT, "slip")
+    maps = [np.where(rng.random((18, 17)) < 0.5, rng.standard_normal((18, 17)), 0.0),
+            np.zeros((5, 3))]
+    maps += [np.asarray(w, float) for w in np.asarray(real.W)]
+    for w in maps:
+        seen = np.zeros(w.shape, int)
+        first = {}
+        for b, blk in enumerate(NB._lane_blocks(w)):
+            assert 1 <= len(blk) <= NB.MAP_LANES
+            for c, rows in blk:
+                seen[rows, c] += 1
+                first.setdefault(c, b)
+        np.testing.assert_array_equal(seen, (w != 0).astype(int))
+        assert set(first) == set(range(w.shape[1]))  # every column is written

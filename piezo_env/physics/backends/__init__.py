@@ -7,7 +7,9 @@ A backend is a module with two pure functions over the same data
   M motors, electrode voltages v0 -> v1 (M, 8) [V] linear over the step;
 * ``run(tables, state, volts, cond, rate=None, record_every=0, fields=()) -> RunResult``:
   S steps through the electrode voltages at the step boundaries, volts (S + 1, M, 8) [V],
-  or (S + 1, 1, 8) when every motor gets the same voltages;
+  or (S + 1, 1, 8) when every motor gets the same voltages, or a
+  :class:`~piezo_env.physics.kernel.Ramp` of S steps (a backend may play it without
+  building the array; the result is that of ``Ramp.voltages()``);
   it returns the final state, the last step's outputs, the electrical energy over the run
   per motor [J] and, when ``record_every`` > 0, the outputs named in ``fields`` (all when
   empty) every ``record_every`` steps.

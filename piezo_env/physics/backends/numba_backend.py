@@ -5,9 +5,12 @@ reduction across motors, so results do not depend on the thread count or the bat
 each motor's steps in a loop whose state stays in registers and small local arrays. The
 step is the reference's (:mod:`.numpy_backend`, physics in :mod:`piezo_env.physics.kernel`):
 the fused leg maps W and E (the four legs at once as 4-wide vectors, over W's non-zero
-entries only: the same sums), the sorted-prefix normal-load sharing, the exact saturated solve
-of piecewise-linear friction laws, the safeguarded Newton of smooth ones, the rod, charges,
-currents and powers; results agree with it to rounding (~1e-13 relative after 10^4 steps).
+entries only, eight independent sums at a time), the sorted-prefix normal-load sharing,
+the exact saturated solve of piecewise-linear friction laws, the safeguarded Newton of
+smooth ones, the rod, charges, currents and powers; results agree with it to rounding
+(~1e-13 relative after 10^4 steps).
+``run`` also takes a :class:`~piezo_env.physics.kernel.Ramp` (the ramp driver's control
+period) and plays its voltages inside the kernel, exactly as ``Ramp.voltages`` spells them.
 
 Friction laws are not compiled into the kernel: each law's scalar form
 (:mod:`piezo_env.physics.friction`, ``compiled_eval`` / ``compiled_band``) is compiled once
@@ -49,6 +52,7 @@ from ..kernel import (
     Conditions,
     MotorState,
     MotorTables,
+    Ramp,
     StepOutputs,
 )
 from . import RunResult, cpu_idle
@@ -168,10 +172,13 @@ def _law_callbacks(law) -> tuple[int, int]:
 # --- the modal map, the four legs side by side ------------------------------------------
 # The leg maps run on (4,)-vectors of the four legs: X (n_in, 4) holds the map's inputs
 # [q, q', V0, V1, F0] row by row, Y (ny, 4) its outputs. Each column of W is summed over
-# its non-zero rows in ascending order: the dense product's sums term for term (the
-# skipped terms are exact zeros). The vector arithmetic is written as LLVM vector IR
-# (numba does not vectorise four-wide straight-line code); mul and add stay separate
-# (no FMA): results equal the scalar code's bit for bit.
+# its non-zero rows only (the skipped terms are exact zeros), in runs of ascending rows
+# that run eight at a time side by side (:func:`_lane_blocks`), each term a fused
+# multiply-add (llvm.fma: correctly rounded on every CPU, in hardware where it has one).
+# The order of the sums differs from numpy's dense product, so the two agree to rounding,
+# not bit for bit; the schedule is fixed per tables, so a motor's result does not depend
+# on the batch or the thread. The vector arithmetic is written as LLVM vector IR (numba
+# does not vectorise four-wide straight-line code).
 _VEC4 = ir.VectorType(ir.DoubleType(), 4)
 _I64 = ir.IntType(64)
 
@@ -182,35 +189,62 @@ def _splat4(builder, x):
                                   ir.Constant(ir.VectorType(ir.IntType(32), 4), [0] * 4))
 
 
-@intrinsic
-def _map_legs(typingctx, y, x, terms, ptr, ny):
-    """Y[c] = sum of X[j] * w over the terms (j, w) of column c, in order, for c < ny.
+MAP_LANES = 8
+"""Independent sums the leg map keeps in flight (see :func:`_lane_blocks`)."""
 
-    y, x: addresses of Y (ny, 4) and X (n_in, 4); terms: address of the flat (row as
-    int64, value as float64) pairs; ptr: address of ny + 1 int64 pair indices (column c
-    has the pairs ptr[c] <= t < ptr[c + 1])."""
-    sig = types.void(y, x, terms, ptr, ny)
+
+@intrinsic
+def _map_legs(typingctx, y, x, sched, n_blocks):
+    """Y = the leg map of X, block by block of :func:`_lane_blocks`' schedule.
+
+    y, x: addresses of Y (ny, 4) and X (n_in, 4); sched: address of the rate's first
+    block; n_blocks: their number. A block is [T, the lanes' columns (8), their modes (8),
+    then T x 8 (byte offset of an X row, weight) pairs, step by step and lane by lane]: lane
+    k sums X[row] * weight over its T terms (in order, from zero), then stores the sum in
+    Y[column] (mode 0), adds it there (mode 1) or drops it (mode 2, a padding lane). The
+    eight sums are independent, so they run side by side instead of one after another."""
+    sig = types.void(y, x, sched, n_blocks)
 
     def codegen(context, builder, signature, args):
         yp = builder.inttoptr(args[0], _VEC4.as_pointer())
-        xp = builder.inttoptr(args[1], _VEC4.as_pointer())
-        ti = builder.inttoptr(args[2], _I64.as_pointer())
-        tv = builder.inttoptr(args[2], ir.DoubleType().as_pointer())
-        pp = builder.inttoptr(args[3], _I64.as_pointer())
-        acc = cgutils.alloca_once(builder, _VEC4)
-        one = ir.Constant(_I64, 1)
-        with cgutils.for_range(builder, args[4]) as col:
-            c = col.index
-            t0 = builder.load(builder.gep(pp, [c]))
-            t1 = builder.load(builder.gep(pp, [builder.add(c, one)]))
-            builder.store(ir.Constant(_VEC4, [0.0] * 4), acc)
-            with cgutils.for_range_slice(builder, t0, t1, one) as (t, _):
-                tt = builder.shl(t, one)
-                j = builder.load(builder.gep(ti, [tt]))
-                w = _splat4(builder, builder.load(builder.gep(tv, [builder.add(tt, one)])))
-                xj = builder.load(builder.gep(xp, [j]), align=8)
-                builder.store(builder.fadd(builder.load(acc), builder.fmul(xj, w)), acc)
-            builder.store(builder.load(acc), builder.gep(yp, [c]), align=8)
+        xb = builder.inttoptr(args[1], ir.IntType(8).as_pointer())
+        cur = cgutils.alloca_once(builder, _I64.as_pointer())
+        builder.store(builder.inttoptr(args[2], _I64.as_pointer()), cur)
+        accs = [cgutils.alloca_once(builder, _VEC4) for _ in range(MAP_LANES)]
+        zero = ir.Constant(_VEC4, [0.0] * 4)
+        dbl_p = ir.DoubleType().as_pointer()
+        head = 1 + 2 * MAP_LANES
+        fma = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(_VEC4, [_VEC4] * 3), "llvm.fma.v4f64")
+        with cgutils.for_range(builder, args[3]):
+            sp = builder.load(cur)
+            n_t = builder.load(sp)
+            for acc in accs:
+                builder.store(zero, acc)
+            pairs = builder.gep(sp, [ir.Constant(_I64, head)])
+            with cgutils.for_range(builder, n_t) as step:
+                base = builder.mul(step.index, ir.Constant(_I64, 2 * MAP_LANES))
+                for k, acc in enumerate(accs):
+                    at = builder.add(base, ir.Constant(_I64, 2 * k))
+                    off = builder.load(builder.gep(pairs, [at]))
+                    wp = builder.bitcast(builder.gep(pairs, [builder.add(at, ir.Constant(
+                        _I64, 1))]), dbl_p)
+                    w = _splat4(builder, builder.load(wp))
+                    xv = builder.load(builder.bitcast(builder.gep(xb, [off]),
+                                                      _VEC4.as_pointer()), align=8)
+                    builder.store(builder.call(fma, [xv, w, builder.load(acc)]), acc)
+            for k, acc in enumerate(accs):
+                col = builder.load(builder.gep(sp, [ir.Constant(_I64, 1 + k)]))
+                mode = builder.load(builder.gep(sp, [ir.Constant(_I64, 1 + MAP_LANES + k)]))
+                yc = builder.gep(yp, [col])
+                val = builder.load(acc)
+                with builder.if_then(builder.icmp_signed("==", mode, ir.Constant(_I64, 0))):
+                    builder.store(val, yc, align=8)
+                with builder.if_then(builder.icmp_signed("==", mode, ir.Constant(_I64, 1))):
+                    builder.store(builder.fadd(builder.load(yc, align=8), val), yc, align=8)
+            step_words = builder.add(ir.Constant(_I64, head),
+                                     builder.mul(n_t, ir.Constant(_I64, 2 * MAP_LANES)))
+            builder.store(builder.gep(sp, [step_words]), cur)
         return context.get_dummy_value()
 
     return sig, codegen
@@ -289,23 +323,28 @@ def _take(buf, at, n):
 
 
 @nb.njit(cache=True, inline="always")
-def _scratch_size(r2, ny, n_p, n_out):
-    # q, f, y; z, vs, a_free, ..., half (12 per leg); charges; p and law outputs (4);
-    # xin; six per-breakpoint arrays; the step's outputs
-    return (N_LEGS * (r2 + 2 + ny + 12) + N_ELECTRODES + (3 + n_p) + 4 + (r2 + 6)
-            + 6 * 2 * N_LEGS + n_out)
+def _scratch_size(n_in, ny, n_p):
+    """The kernel's scratch (float64s): X, Y, the per-leg and per-breakpoint arrays, the
+    charges, the law's parameters and outputs, the stick solve's nodes, the outputs."""
+    return N_LEGS * (n_in + ny) + 12 * N_LEGS + 6 * 2 * N_LEGS + N_ELECTRODES \
+        + (3 + n_p) + 4 + 14 * N_LEGS + N_OUT
 
 
-# _motor and the two kernels are compiled without numba's reference counting (_nrt=False):
-# with it, every array argument costs an atomic increment and decrement per motor (~1.2 us
-# per motor and call, more than two steps' arithmetic). So nothing in them allocates: the
-# scratch comes from ``buf`` (run() allocates it, _buf_size long, one per thread).
+# _motors and the two kernels are compiled without numba's reference counting (_nrt=False):
+# with it, every array argument costs an atomic increment and decrement per call. So
+# nothing in them allocates: the scratch comes from ``buf`` (one per thread). The scratch
+# views are made once per call of _motors, not per motor, and the legs' (n, 4) arrays X
+# and Y are indexed flat: views made per motor (and 2-D views' strided indexing) cost more
+# than two steps' arithmetic.
 @nb.njit(cache=True, _nrt=False)
-def _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
-           legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
-           o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
-           o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every, buf):
-    """Motor i through all steps; writes its final state, last outputs and energy.
+def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
+            legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
+            o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
+            o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every, buf,
+            ramp_u0, ramp_dv, n_ramp, vbuf):
+    """Motors i0 <= i < i1 through all steps; writes their final state, last outputs and
+    energy. n_ramp > 0: the voltages are the ramp (ramp_u0, ramp_dv) over n_ramp steps
+    (kernel.Ramp; played into vbuf, (n_ramp + 1) x 8, motor by motor) instead of volts.
 
     tf: the tables' floats [cap (2x2), Newton margin, damping (r), dts (G), contact step
     stiffness (G), transverse step mobility (G), law constants]; ti: the ints [eval
@@ -317,396 +356,410 @@ def _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale
     r = ti[4]
     n_g = ti[5]
     r2 = 2 * r
-    cap = tf[0:4].reshape((2, 2))
+    c00 = tf[0]
+    c01 = tf[1]
+    c10 = tf[2]
+    c11 = tf[3]
     margin = tf[4]
     damping = tf[5:5 + r]
     at_steps = 5 + r
     law_p = tf[at_steps + 3 * n_g:]
-    n_out = N_OUT
+    n_p = law_p.shape[0]
     MI = MT.view(np.int64)
     ny = MI[0]  # 2r + 5: [q, q', a, y, y', motional charge (2)]
     n_in = MI[1]  # 2r + 6: [q, q', V0 (2), V1 (2), F0 (2)]
-    n_steps = volts.shape[0] - 1
+    mt_addr = MT.ctypes.data
+    ramp = n_ramp > 0
+    n_steps = n_ramp if ramp else volts.shape[0] - 1
+    n_ch = ramp_u0.shape[1]
     n_rec = rec_off.shape[0]
     # records are motor-major, (M, records, ...) per field: each motor writes its own
     # consecutive rows (time-major writes would land a page apart, one TLB miss each);
     # run() hands them out as (records, M, ...) views
     n_records = n_steps // rec_every if rec_every > 0 else 0
-    g_rate = rate[i]
-    dt = tf[at_steps + g_rate]
-    kc = tf[at_steps + n_g + g_rate]
-    h = tf[at_steps + 2 * n_g + g_rate]
-    mt_at = MI[3 + g_rate]  # this rate's column pointers, then E, in the modal table
-    mt_addr = MT.ctypes.data
-    w_ptr = mt_addr + 8 * mt_at
-    w_e = mt_addr + 8 * MI[mt_at + ny + 1]
-    a_i = act[i, 0, 0]
-    m_i = mass[i]
-    load_i = load[i]
-    pre_k = preload[i] / kc
-    gg = (0.5 * dt) / m_i
-    # local state and scratch: views of one buffer (the caller's, reused motor after motor)
-    at = 0
-    Xf = _take(buf, at, n_in * N_LEGS)  # the modal map's inputs X (n_in, 4) ...
-    X = Xf.reshape((n_in, N_LEGS))
-    q = X[:r2].T  # ... of which the legs' modal state q[l] = X[:2r, l]
-    at += n_in * N_LEGS
-    for l in range(N_LEGS):
-        for j in range(r2):
-            q[l, j] = legs[i, l, j]
-    x = rod_x[i]
-    v = rod_v[i]
+    shared = ramp or volts.shape[1] == 1  # (S + 1, 1, 8): one drive for every motor
+    vf = vbuf if ramp else volts.reshape(-1)
+    n_v = N_ELECTRODES if ramp else volts.shape[1] * N_ELECTRODES
+    legs_f = legs.reshape(-1)
+    o_legs_f = o_legs.reshape(-1)
+    nl2 = N_LEGS * r2
+    # scratch: X (n_in, 4), the map's inputs [q, q', V0, V1, F0] leg by leg (X[j, l] at
+    # oX + 4 j + l), then Y (ny, 4), its outputs; the rest as 1-D views
+    oX = 0
+    oY = N_LEGS * n_in
+    oQ = oX  # q[l, j] = X[j, l], j < 2r
+    oF = oX + N_LEGS * (r2 + 4)  # F0: f[l, 0] = X[2r + 4, l], f[l, 1] = X[2r + 5, l]
+    at = oY + N_LEGS * ny
     z = _take(buf, at, N_LEGS)
-    at += N_LEGS
-    vs = _take(buf, at, N_LEGS)
-    at += N_LEGS
-    f = X[r2 + 4:].T  # and the contact forces f[l] = X[2r + 4:, l]
-    for l in range(N_LEGS):
-        z[l] = fz[i, l]
-        vs[l] = slip[i, l]
-        f[l, 0] = forces[i, l, 0]
-        f[l, 1] = forces[i, l, 1]
+    vs = _take(buf, at + 4, N_LEGS)
+    a_free = _take(buf, at + 8, N_LEGS)
+    w = _take(buf, at + 12, N_LEGS)
+    srt = _take(buf, at + 16, N_LEGS)
+    normal = _take(buf, at + 20, N_LEGS)
+    fric = _take(buf, at + 24, N_LEGS)
+    alpha = _take(buf, at + 28, N_LEGS)
+    gamma = _take(buf, at + 32, N_LEGS)
+    vs_lin = _take(buf, at + 36, N_LEGS)
+    fmax = _take(buf, at + 40, N_LEGS)
+    half = _take(buf, at + 44, N_LEGS)
+    at += 12 * N_LEGS
+    bp = _take(buf, at, 2 * N_LEGS)
+    dsl = _take(buf, at + 8, 2 * N_LEGS)
+    bs = _take(buf, at + 16, 2 * N_LEGS)
+    ds = _take(buf, at + 24, 2 * N_LEGS)
+    sl = _take(buf, at + 32, 2 * N_LEGS)
+    rr = _take(buf, at + 40, 2 * N_LEGS)
+    at += 12 * N_LEGS
     chg = _take(buf, at, N_ELECTRODES)
     at += N_ELECTRODES
-    for e in range(N_ELECTRODES):
-        chg[e] = charge[i, e]
-    pd = pdamp[i]
     # the law's per-motor parameters [slope, mu_max, scale, *constants] and its outputs
-    p = _take(buf, at, 3 + law_p.shape[0])
-    at += 3 + law_p.shape[0]
-    p[0] = slope[i, 0]
-    p[1] = mu_max[i, 0]
-    p[2] = scale[i, 0]
-    for j in range(law_p.shape[0]):
+    p = _take(buf, at, 3 + n_p)
+    at += 3 + n_p
+    for j in range(n_p):
         p[3 + j] = law_p[j]
     lo = _take(buf, at, 4)
     at += 4
+    # stick solve: the four nodes (s, f) of each leg, its two slopes, 16 breakpoints
+    stk = _take(buf, at, 14 * N_LEGS)
+    at += 14 * N_LEGS
+    out = _take(buf, at, N_OUT)
     p_addr = p.ctypes.data
     lo_addr = lo.ctypes.data
+    x_addr = buf.ctypes.data + 8 * oX
+    y_addr = buf.ctypes.data + 8 * oY
+    f_addr = buf.ctypes.data + 8 * oF
+    band_key0 = np.nan  # the law's band is recomputed only when its parameters change
+    band_key1 = np.nan
+    band_key2 = np.nan
     kb = 0.0
     mub = 0.0
     muc = -1.0
     s0b = -1.0
-    if piecewise:
-        # band: (slope, saturation), then the stick level and the elastic-plastic
-        # stiffness (each left at -1 by laws without one; rigid contacts have none)
-        lo[2] = -1.0
-        lo[3] = -1.0
-        _call_band(law_band, p_addr, lo_addr)
-        kb = lo[0]
-        mub = lo[1]
-        muc = lo[2]
-        s0b = lo[3]
-    stick = muc >= 0.0
-    stateful = stick and s0b >= 0.0
-    zc = muc / s0b if stateful else 0.0
-    ke = kb + s0b * dt
-    # stick solve: the four nodes (s, f) of each leg, its two slopes, 16 breakpoints
-    stk = _take(buf, buf.shape[0] - 14 * N_LEGS, 14 * N_LEGS)  # (the end of buf)
-    # scratch
-    Yf = _take(buf, at, N_LEGS * ny)
-    Y = Yf.reshape((ny, N_LEGS))  # the map's outputs, legs side by side: y[l] = Y[:, l]
-    y = Y.T
-    x_addr = X.ctypes.data
-    y_addr = Y.ctypes.data
-    f_addr = x_addr + 8 * N_LEGS * (r2 + 4)
-    at += N_LEGS * ny
-    a_free = _take(buf, at, N_LEGS)
-    at += N_LEGS
-    w = _take(buf, at, N_LEGS)
-    at += N_LEGS
-    srt = _take(buf, at, N_LEGS)
-    at += N_LEGS
-    normal = _take(buf, at, N_LEGS)
-    at += N_LEGS
-    fric = _take(buf, at, N_LEGS)
-    at += N_LEGS
-    alpha = _take(buf, at, N_LEGS)
-    at += N_LEGS
-    gamma = _take(buf, at, N_LEGS)
-    at += N_LEGS
-    vs_lin = _take(buf, at, N_LEGS)
-    at += N_LEGS
-    fmax = _take(buf, at, N_LEGS)
-    at += N_LEGS
-    half = _take(buf, at, N_LEGS)
-    at += N_LEGS
-    bp = _take(buf, at, 2 * N_LEGS)
-    at += 2 * N_LEGS
-    dsl = _take(buf, at, 2 * N_LEGS)
-    at += 2 * N_LEGS
-    bs = _take(buf, at, 2 * N_LEGS)
-    at += 2 * N_LEGS
-    ds = _take(buf, at, 2 * N_LEGS)
-    at += 2 * N_LEGS
-    sl = _take(buf, at, 2 * N_LEGS)
-    at += 2 * N_LEGS
-    rr = _take(buf, at, 2 * N_LEGS)
-    at += 2 * N_LEGS
-    out = _take(buf, at, n_out)
-    at += n_out
-    e_acc = 0.0
-    t_rec = 0
-    iv = i if volts.shape[1] > 1 else 0  # (S + 1, 1, 8): one drive for every motor
-    for k in range(1, n_steps + 1):
-        v0 = volts[k - 1, iv]
-        v1 = volts[k, iv]
-        # legs: y = [q, q', V0, V1, F0] @ W (q and F0 are in X already)
+    for i in range(i0, i1):
+        g_rate = rate[i]
+        dt = tf[at_steps + g_rate]
+        kc = tf[at_steps + n_g + g_rate]
+        h = tf[at_steps + 2 * n_g + g_rate]
+        mt_at = MI[3 + g_rate]  # this rate's blocks, then E, in the modal table
+        n_blocks = MI[mt_at]
+        w_blocks = mt_addr + 8 * (mt_at + 2)
+        w_e = mt_addr + 8 * MI[mt_at + 1]
+        a_i = act[i, 0, 0]
+        m_i = mass[i]
+        load_i = load[i]
+        pre_k = preload[i] / kc
+        gg = (0.5 * dt) / m_i
+        if ramp:  # the ramp's voltages at the step boundaries, as kernel.Ramp.voltages
+            for e in range(N_ELECTRODES):
+                c = e % n_ch
+                u0 = ramp_u0[i, c]
+                du = ramp_dv[i, c]
+                vbuf[e] = u0
+                for j in range(1, n_ramp):
+                    vbuf[j * N_ELECTRODES + e] = u0 + du * (j / n_ramp)
+                vbuf[n_ramp * N_ELECTRODES + e] = u0 + du
+        # the motor's state into the scratch
+        lo_i = i * nl2
         for l in range(N_LEGS):
-            X[r2, l] = v0[2 * l] * a_i
-            X[r2 + 1, l] = v0[2 * l + 1] * a_i
-            X[r2 + 2, l] = v1[2 * l] * a_i
-            X[r2 + 3, l] = v1[2 * l + 1] * a_i
-        _map_legs(y_addr, x_addr, mt_addr, w_ptr, ny)
+            for j in range(r2):
+                buf[oQ + 4 * j + l] = legs_f[lo_i + l * r2 + j]
+        x = rod_x[i]
+        v = rod_v[i]
         for l in range(N_LEGS):
-            a_free[l] = y[l, r2]
-            w[l] = y[l, r2 + 2]
-        # normal load sharing: sorted-prefix rule
-        for l in range(N_LEGS):
-            b = a_free[l]
-            j = l
-            while j > 0 and srt[j - 1] < b:
-                srt[j] = srt[j - 1]
-                j -= 1
-            srt[j] = b
-        cum = 0.0
-        count = 0
-        for j in range(N_LEGS):
-            cum += srt[j]
-            if srt[j] > (cum - pre_k) * (1.0 / (j + 1)):
-                count += 1
-        jz = max(count - 1, 0)  # z_rod = zc[max(count - 1, 0)]
-        cum = 0.0
-        for j in range(jz + 1):
-            cum += srt[j]
-        z_rod = (cum - pre_k) * (1.0 / (jz + 1))
-        for l in range(N_LEGS):
-            normal[l] = max(a_free[l] - z_rod, 0.0) * kc
-        # friction, implicit in the end-of-step slip; the rod's known half in v_half
-        sf = f[0, 1]
-        for l in range(1, N_LEGS):
-            sf += f[l, 1]
-        v_half = v - gg * (sf + load_i)
-        if stick:
-            # exact solve with a stick level (numpy_backend._solve_stick): each leg's f(s)
-            # has four nodes, rho(v) is evaluated at the 16 breakpoints v = w - s_j
+            z[l] = fz[i, l]
+            vs[l] = slip[i, l]
+            buf[oF + l] = forces[i, l, 0]
+            buf[oF + 4 + l] = forces[i, l, 1]
+        for e in range(N_ELECTRODES):
+            chg[e] = charge[i, e]
+        pd = pdamp[i]
+        p[0] = slope[i, 0]
+        p[1] = mu_max[i, 0]
+        p[2] = scale[i, 0]
+        if piecewise and not (p[0] == band_key0 and p[1] == band_key1
+                              and p[2] == band_key2):
+            # band: (slope, saturation), then the stick level and the elastic-plastic
+            # stiffness (each left at -1 by laws without one; rigid contacts have none)
+            lo[2] = -1.0
+            lo[3] = -1.0
+            _call_band(law_band, p_addr, lo_addr)
+            kb = lo[0]
+            mub = lo[1]
+            muc = lo[2]
+            s0b = lo[3]
+            band_key0 = p[0]
+            band_key1 = p[1]
+            band_key2 = p[2]
+        stick = muc >= 0.0
+        stateful = stick and s0b >= 0.0
+        zc = muc / s0b if stateful else 0.0
+        ke = kb + s0b * dt
+        e_acc = 0.0
+        t_rec = 0
+        iv = 0 if shared else i * N_ELECTRODES
+        for k in range(1, n_steps + 1):
+            v0 = (k - 1) * n_v + iv  # volts[k - 1, motor] at vf[v0:v0 + 8]
+            v1 = k * n_v + iv
+            # legs: y = [q, q', V0, V1, F0] @ W (q and F0 are in X already)
             for l in range(N_LEGS):
-                nl = normal[l]
-                hn = h * nl
-                if stateful:
-                    zl = z[l]
-                    e_lo = (-zc - zl) / dt
-                    e_hi = (zc - zl) / dt
-                    if kb * e_hi + muc > mub:
-                        a3 = (mub - s0b * zl) / ke
-                        m3 = mub
-                    else:
-                        a3 = e_hi
-                        m3 = kb * e_hi + muc
-                    if kb * e_lo - muc < -mub:
-                        a2 = (-mub - s0b * zl) / ke
-                        m2 = -mub
-                    else:
-                        a2 = e_lo
-                        m2 = kb * e_lo - muc
-                    a_el = nl * ke / (1.0 + hn * ke)
-                else:
-                    a2 = 0.0
-                    a3 = 0.0
-                    m2 = -muc
-                    m3 = muc
-                    a_el = 1.0 / h
-                a4 = max((mub - muc) / kb, a3)
-                a1 = min((muc - mub) / kb, a2)
-                o = 10 * l
-                stk[o] = a1 - hn * mub
-                stk[o + 1] = a2 + hn * m2
-                stk[o + 2] = a3 + hn * m3
-                stk[o + 3] = a4 + hn * mub
-                stk[o + 4] = -nl * mub
-                stk[o + 5] = nl * m2
-                stk[o + 6] = nl * m3
-                stk[o + 7] = nl * mub
-                stk[o + 8] = nl * kb / (1.0 + hn * kb)
-                stk[o + 9] = a_el
-                for j in range(4):
-                    stk[10 * N_LEGS + 4 * l + j] = w[l] - stk[o + j]
-            b_lo = -np.inf
-            r_lo = 0.0
-            b_hi = np.inf
-            r_hi = 0.0
-            for jb in range(4 * N_LEGS):
-                b = stk[10 * N_LEGS + jb]
-                sf = 0.0
-                for l in range(N_LEGS):
-                    sf += _stick_f(stk, 10 * l, w[l] - b)
-                rho = b - v_half - gg * (sf - load_i)
-                if rho < 0.0:
-                    if b > b_lo:
-                        b_lo = b
-                        r_lo = rho
-                elif b < b_hi:
-                    b_hi = b
-                    r_hi = rho
-            if b_lo == -np.inf:  # beyond the outermost breakpoints: slope 1
-                v_new = b_hi - r_hi
-            elif b_hi == np.inf:
-                v_new = b_lo - r_lo
-            else:
-                v_new = b_lo - r_lo * ((b_hi - b_lo) / (r_hi - r_lo))
+                buf[oX + 4 * r2 + l] = vf[v0 + 2 * l] * a_i
+                buf[oX + 4 * (r2 + 1) + l] = vf[v0 + 2 * l + 1] * a_i
+                buf[oX + 4 * (r2 + 2) + l] = vf[v1 + 2 * l] * a_i
+                buf[oX + 4 * (r2 + 3) + l] = vf[v1 + 2 * l + 1] * a_i
+            _map_legs(y_addr, x_addr, w_blocks, n_blocks)
             for l in range(N_LEGS):
-                sl_ = w[l] - v_new
-                fric[l] = _stick_f(stk, 10 * l, sl_)
-                if stateful:  # implicit Euler, clipped to the yield; released off contact
-                    zt = z[l] + dt * (sl_ - h * fric[l])
-                    z[l] = min(max(zt, -zc), zc) if normal[l] > 0.0 else 0.0
-                vs_lin[l] = w[l] - h * fric[l] - v_new
-        elif piecewise:
-            # exact saturated solve: rho(v) piecewise linear, increasing
+                a_free[l] = buf[oY + 4 * r2 + l]
+                w[l] = buf[oY + 4 * (r2 + 2) + l]
+            # normal load sharing: sorted-prefix rule
             for l in range(N_LEGS):
-                fmax[l] = normal[l] * mub
-                half[l] = (mub / kb) * (1.0 + (h * kb) * normal[l])
-                dd = fmax[l] / half[l]
-                dd *= gg
-                bp[l] = w[l] - half[l]
-                bp[N_LEGS + l] = w[l] + half[l]
-                dsl[l] = dd
-                dsl[N_LEGS + l] = -dd
-            _sort8(bp, dsl, bs, ds)
+                b = a_free[l]
+                j = l
+                while j > 0 and srt[j - 1] < b:
+                    srt[j] = srt[j - 1]
+                    j -= 1
+                srt[j] = b
             cum = 0.0
-            for j in range(2 * N_LEGS):
-                cum += ds[j]
-                sl[j] = cum + 1.0
-            sfm = fmax[0]
+            count = 0
+            for j in range(N_LEGS):
+                cum += srt[j]
+                if srt[j] > (cum - pre_k) * (1.0 / (j + 1)):
+                    count += 1
+            jz = max(count - 1, 0)  # z_rod = zc[max(count - 1, 0)]
+            cum = 0.0
+            for j in range(jz + 1):
+                cum += srt[j]
+            z_rod = (cum - pre_k) * (1.0 / (jz + 1))
+            for l in range(N_LEGS):
+                normal[l] = max(a_free[l] - z_rod, 0.0) * kc
+            # friction, implicit in the end-of-step slip; the rod's known half in v_half
+            sf = buf[oF + 4]
             for l in range(1, N_LEGS):
-                sfm += fmax[l]
-            r0 = bs[0] - v_half - gg * (sfm - load_i)
-            rr[0] = r0
-            cum = 0.0
-            for j in range(1, 2 * N_LEGS):
-                cum += sl[j - 1] * (bs[j] - bs[j - 1])
-                rr[j] = cum + r0
-            jn = 0
-            for j in range(2 * N_LEGS):
-                if rr[j] < 0.0:
-                    jn += 1
-            jl = max(jn - 1, 0)
-            s_lo = sl[jl] if jn > 0 else 1.0
-            v_new = bs[jl] - rr[jl] / s_lo
-            for l in range(N_LEGS):
-                u = (w[l] - v_new) / half[l]
-                fric[l] = fmax[l] * min(max(u, -1.0), 1.0)
-                vs_lin[l] = w[l] - h * fric[l] - v_new
-        else:
-            # safeguarded Newton on the law's linearisation (Sherman-Morrison over legs)
-            v_new = v
-            for _ in range(n_newton):
-                sa = 0.0
-                sg = 0.0
+                sf += buf[oF + 4 + l]
+            v_half = v - gg * (sf + load_i)
+            if stick:
+                # exact solve with a stick level (numpy_backend._solve_stick): each leg's f(s)
+                # has four nodes, rho(v) is evaluated at the 16 breakpoints v = w - s_j
                 for l in range(N_LEGS):
-                    _call_eval(law_eval, vs[l], z[l], dt, p_addr, lo_addr)
-                    mu = lo[0]
-                    dmu = lo[1]
-                    c = normal[l] * dmu
-                    den = 1.0 + c * h
-                    alpha[l] = (normal[l] * (mu - dmu * vs[l]) + c * w[l]) / den
-                    gamma[l] = c / den
-                    sa += alpha[l]
-                    sg += gamma[l]
-                v_new = (v_half + gg * (sa - load_i)) / (1.0 + gg * sg)
+                    nl = normal[l]
+                    hn = h * nl
+                    if stateful:
+                        zl = z[l]
+                        e_lo = (-zc - zl) / dt
+                        e_hi = (zc - zl) / dt
+                        if kb * e_hi + muc > mub:
+                            a3 = (mub - s0b * zl) / ke
+                            m3 = mub
+                        else:
+                            a3 = e_hi
+                            m3 = kb * e_hi + muc
+                        if kb * e_lo - muc < -mub:
+                            a2 = (-mub - s0b * zl) / ke
+                            m2 = -mub
+                        else:
+                            a2 = e_lo
+                            m2 = kb * e_lo - muc
+                        a_el = nl * ke / (1.0 + hn * ke)
+                    else:
+                        a2 = 0.0
+                        a3 = 0.0
+                        m2 = -muc
+                        m3 = muc
+                        a_el = 1.0 / h
+                    a4 = max((mub - muc) / kb, a3)
+                    a1 = min((muc - mub) / kb, a2)
+                    o = 10 * l
+                    stk[o] = a1 - hn * mub
+                    stk[o + 1] = a2 + hn * m2
+                    stk[o + 2] = a3 + hn * m3
+                    stk[o + 3] = a4 + hn * mub
+                    stk[o + 4] = -nl * mub
+                    stk[o + 5] = nl * m2
+                    stk[o + 6] = nl * m3
+                    stk[o + 7] = nl * mub
+                    stk[o + 8] = nl * kb / (1.0 + hn * kb)
+                    stk[o + 9] = a_el
+                    for j in range(4):
+                        stk[10 * N_LEGS + 4 * l + j] = w[l] - stk[o + j]
+                b_lo = -np.inf
+                r_lo = 0.0
+                b_hi = np.inf
+                r_hi = 0.0
+                for jb in range(4 * N_LEGS):
+                    b = stk[10 * N_LEGS + jb]
+                    sf = 0.0
+                    for l in range(N_LEGS):
+                        sf += _stick_f(stk, 10 * l, w[l] - b)
+                    rho = b - v_half - gg * (sf - load_i)
+                    if rho < 0.0:
+                        if b > b_lo:
+                            b_lo = b
+                            r_lo = rho
+                    elif b < b_hi:
+                        b_hi = b
+                        r_hi = rho
+                if b_lo == -np.inf:  # beyond the outermost breakpoints: slope 1
+                    v_new = b_hi - r_hi
+                elif b_hi == np.inf:
+                    v_new = b_lo - r_lo
+                else:
+                    v_new = b_lo - r_lo * ((b_hi - b_lo) / (r_hi - r_lo))
                 for l in range(N_LEGS):
-                    free = w[l] - v_new
-                    fric[l] = alpha[l] - gamma[l] * v_new
-                    s = w[l] - h * fric[l] - v_new
-                    vs_lin[l] = s
-                    vs[l] = min(max(s, min(free, 0.0) - margin), max(free, 0.0) + margin)
+                    sl_ = w[l] - v_new
+                    fric[l] = _stick_f(stk, 10 * l, sl_)
+                    if stateful:  # implicit Euler, clipped to the yield; released off contact
+                        zt = z[l] + dt * (sl_ - h * fric[l])
+                        z[l] = min(max(zt, -zc), zc) if normal[l] > 0.0 else 0.0
+                    vs_lin[l] = w[l] - h * fric[l] - v_new
+            elif piecewise:
+                # exact saturated solve: rho(v) piecewise linear, increasing
+                for l in range(N_LEGS):
+                    fmax[l] = normal[l] * mub
+                    half[l] = (mub / kb) * (1.0 + (h * kb) * normal[l])
+                    dd = fmax[l] / half[l]
+                    dd *= gg
+                    bp[l] = w[l] - half[l]
+                    bp[N_LEGS + l] = w[l] + half[l]
+                    dsl[l] = dd
+                    dsl[N_LEGS + l] = -dd
+                _sort8(bp, dsl, bs, ds)
+                cum = 0.0
+                for j in range(2 * N_LEGS):
+                    cum += ds[j]
+                    sl[j] = cum + 1.0
+                sfm = fmax[0]
+                for l in range(1, N_LEGS):
+                    sfm += fmax[l]
+                r0 = bs[0] - v_half - gg * (sfm - load_i)
+                rr[0] = r0
+                cum = 0.0
+                for j in range(1, 2 * N_LEGS):
+                    cum += sl[j - 1] * (bs[j] - bs[j - 1])
+                    rr[j] = cum + r0
+                jn = 0
+                for j in range(2 * N_LEGS):
+                    if rr[j] < 0.0:
+                        jn += 1
+                jl = max(jn - 1, 0)
+                s_lo = sl[jl] if jn > 0 else 1.0
+                v_new = bs[jl] - rr[jl] / s_lo
+                for l in range(N_LEGS):
+                    u = (w[l] - v_new) / half[l]
+                    fric[l] = fmax[l] * min(max(u, -1.0), 1.0)
+                    vs_lin[l] = w[l] - h * fric[l] - v_new
+            else:
+                # safeguarded Newton on the law's linearisation (Sherman-Morrison over legs)
+                v_new = v
+                for _ in range(n_newton):
+                    sa = 0.0
+                    sg = 0.0
+                    for l in range(N_LEGS):
+                        _call_eval(law_eval, vs[l], z[l], dt, p_addr, lo_addr)
+                        mu = lo[0]
+                        dmu = lo[1]
+                        c = normal[l] * dmu
+                        den = 1.0 + c * h
+                        alpha[l] = (normal[l] * (mu - dmu * vs[l]) + c * w[l]) / den
+                        gamma[l] = c / den
+                        sa += alpha[l]
+                        sg += gamma[l]
+                    v_new = (v_half + gg * (sa - load_i)) / (1.0 + gg * sg)
+                    for l in range(N_LEGS):
+                        free = w[l] - v_new
+                        fric[l] = alpha[l] - gamma[l] * v_new
+                        s = w[l] - h * fric[l] - v_new
+                        vs_lin[l] = s
+                        vs[l] = min(max(s, min(free, 0.0) - margin), max(free, 0.0) + margin)
+                for l in range(N_LEGS):
+                    _call_eval(law_eval, vs_lin[l], z[l], dt, p_addr, lo_addr)
+                    z[l] = lo[2]
+            # legs take the end-of-step contact forces
             for l in range(N_LEGS):
-                _call_eval(law_eval, vs_lin[l], z[l], dt, p_addr, lo_addr)
-                z[l] = lo[2]
-        # legs take the end-of-step contact forces
+                buf[oF + l] = -normal[l]
+                buf[oF + 4 + l] = -fric[l]
+                vs[l] = vs_lin[l]
+            _add_forces(y_addr, f_addr, w_e, ny)
+            for j in range(N_LEGS * r2):
+                buf[oQ + j] = buf[oY + j]
+            x = x + 0.5 * dt * (v + v_new)
+            v = v_new
+            # outputs of the step
+            out[0] = x
+            out[1] = v
+            fp = 0.0
+            pe = 0.0
+            pde = 0.0
+            for l in range(N_LEGS):
+                out[2 + 2 * l] = buf[oY + 4 * r2 + l]
+                out[3 + 2 * l] = buf[oY + 4 * (r2 + 1) + l]
+                out[10 + l] = buf[oY + 4 * (r2 + 2) + l]
+                out[14 + l] = normal[l]
+                out[18 + l] = fric[l]
+                out[22 + l] = vs_lin[l]
+                fp += fric[l] * vs_lin[l]
+                u0 = vf[v1 + 2 * l]
+                u1 = vf[v1 + 2 * l + 1]
+                for e in range(2):
+                    ee = 2 * l + e
+                    qn = ((u0 * (c00 if e == 0 else c01) + u1 * (c10 if e == 0 else c11))
+                          + a_i * buf[oY + 4 * (r2 + 3 + e) + l])
+                    cur = (qn - chg[ee]) / dt
+                    chg[ee] = qn
+                    out[26 + ee] = qn
+                    out[34 + ee] = cur
+                    pe += (vf[v0 + ee] + vf[v1 + ee]) * cur
+                for j in range(r):
+                    qd = buf[oY + 4 * (r + j) + l]
+                    pde += qd * qd * damping[j]
+            pe *= 0.5
+            out[42] = pe
+            out[43] = load_i * v
+            out[44] = fp
+            out[45] = 0.5 * (pd + pde)
+            pd = pde
+            e_acc = e_acc + pe * dt
+            if rec_every > 0 and k % rec_every == 0:
+                for fi in range(n_rec):
+                    off = rec_off[fi, 0]
+                    if off >= 0:
+                        at = rec_off[fi, 1]
+                        n = rec_off[fi, 2]
+                        base = off + (i * n_records + t_rec) * n
+                        for j in range(n):
+                            rec[base + j] = out[at + j]
+                t_rec += 1
+        # final state and last outputs
         for l in range(N_LEGS):
-            f[l, 0] = -normal[l]
-            f[l, 1] = -fric[l]
-            vs[l] = vs_lin[l]
-        _add_forces(y_addr, f_addr, w_e, ny)
-        for j in range(N_LEGS * r2):
-            Xf[j] = Yf[j]
-        x = x + 0.5 * dt * (v + v_new)
-        v = v_new
-        # outputs of the step
-        out[0] = x
-        out[1] = v
-        fp = 0.0
-        pe = 0.0
-        pde = 0.0
+            for j in range(r2):
+                o_legs_f[lo_i + l * r2 + j] = buf[oQ + 4 * j + l]
+            o_slip[i, l] = vs[l]
+            o_forces[i, l, 0] = buf[oF + l]
+            o_forces[i, l, 1] = buf[oF + 4 + l]
+            if not piecewise or stateful:
+                o_fz[i, l] = z[l]
+        for e in range(N_ELECTRODES):
+            o_charge[i, e] = chg[e]
+        o_x[i] = x
+        o_v[i] = v
+        o_pdamp[i] = pd
         for l in range(N_LEGS):
-            out[2 + 2 * l] = y[l, r2]
-            out[3 + 2 * l] = y[l, r2 + 1]
-            out[10 + l] = y[l, r2 + 2]
-            out[14 + l] = normal[l]
-            out[18 + l] = fric[l]
-            out[22 + l] = vs_lin[l]
-            fp += fric[l] * vs_lin[l]
-            for e in range(2):
-                ee = 2 * l + e
-                qn = (v1[2 * l] * cap[0, e] + v1[2 * l + 1] * cap[1, e]) + a_i * y[l, r2 + 3 + e]
-                cur = (qn - chg[ee]) / dt
-                chg[ee] = qn
-                out[26 + ee] = qn
-                out[34 + ee] = cur
-                pe += (v0[ee] + v1[ee]) * cur
-            for j in range(r):
-                qd = y[l, r + j]
-                pde += qd * qd * damping[j]
-        pe *= 0.5
-        out[42] = pe
-        out[43] = load_i * v
-        out[44] = fp
-        out[45] = 0.5 * (pd + pde)
-        pd = pde
-        e_acc = e_acc + pe * dt
-        if rec_every > 0 and k % rec_every == 0:
-            for fi in range(n_rec):
-                off = rec_off[fi, 0]
-                if off >= 0:
-                    at = rec_off[fi, 1]
-                    n = rec_off[fi, 2]
-                    base = off + (i * n_records + t_rec) * n
-                    for j in range(n):
-                        rec[base + j] = out[at + j]
-            t_rec += 1
-    # final state and last outputs
-    for l in range(N_LEGS):
-        for j in range(r2):
-            o_legs[i, l, j] = q[l, j]
-        o_slip[i, l] = vs[l]
-        o_forces[i, l, 0] = f[l, 0]
-        o_forces[i, l, 1] = f[l, 1]
-        if not piecewise or stateful:
-            o_fz[i, l] = z[l]
-    for e in range(N_ELECTRODES):
-        o_charge[i, e] = chg[e]
-    o_x[i] = x
-    o_v[i] = v
-    o_pdamp[i] = pd
-    for l in range(N_LEGS):
-        o_tip[i, l, 0] = out[2 + 2 * l]
-        o_tip[i, l, 1] = out[3 + 2 * l]
-        o_leg[0, i, l] = out[10 + l]
-        o_leg[1, i, l] = out[14 + l]
-        o_leg[2, i, l] = out[18 + l]
-    for e in range(N_ELECTRODES):
-        o_cur[i, e] = out[34 + e]
-    for j in range(4):
-        o_pow[j, i] = out[42 + j]
-    energy[i] = e_acc
+            o_tip[i, l, 0] = out[2 + 2 * l]
+            o_tip[i, l, 1] = out[3 + 2 * l]
+            o_leg[0, i, l] = out[10 + l]
+            o_leg[1, i, l] = out[14 + l]
+            o_leg[2, i, l] = out[18 + l]
+        for e in range(N_ELECTRODES):
+            o_cur[i, e] = out[34 + e]
+        for j in range(4):
+            o_pow[j, i] = out[42 + j]
+        energy[i] = e_acc
 
 
 @nb.njit(cache=True)
-def _check(volts, rate, n_rates, load, preload, mass, slope, mu_max, scale, act, legs):
+def _check(volts, rate, n_rates, load, preload, mass, slope, mu_max, scale, act, legs,
+           n_ramp):
     m = legs.shape[0]
-    if volts.ndim != 3 or (volts.shape[1] != m and volts.shape[1] != 1) \
-            or volts.shape[2] != N_ELECTRODES:
+    if n_ramp == 0 and (volts.ndim != 3 or (volts.shape[1] != m and volts.shape[1] != 1)
+                        or volts.shape[2] != N_ELECTRODES):
         raise ValueError("volts must have shape (S + 1, M, 8) for the state's M motors, or "
                          "(S + 1, 1, 8) shared by all")
     if rate.shape[0] != m or load.shape[0] != m or preload.shape[0] != m \
@@ -721,10 +774,8 @@ def _check(volts, rate, n_rates, load, preload, mass, slope, mu_max, scale, act,
 @nb.njit(cache=True)
 def _buf_size(MT, tf, ti):
     # the kernel's scratch, with room for the law's constants (at most all of tf)
-    r2 = 2 * ti[4]
     MI = MT.view(np.int64)
-    # (+ the stick solve's 14 per leg at the end)
-    return _scratch_size(r2, MI[0], tf.shape[0], N_OUT) + N_LEGS * (MI[1] - r2 + 14)
+    return _scratch_size(MI[1], MI[0], tf.shape[0])
 
 
 @nb.njit(cache=True, inline="always")
@@ -741,26 +792,27 @@ def _unpack(TB):
 @nb.njit(cache=True, _nrt=False)
 def _run_serial(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                 legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
-                o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, bufs):
+                o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, bufs,
+                ramp_u0, ramp_dv, n_ramp, vbufs):
     MT, tf, ti = _unpack(TB)
-    _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs)
+    _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs, n_ramp)
     buf = bufs[0]
     o_x, o_v, o_pdamp, energy, o_pow = sc[0], sc[1], sc[2], sc[3], sc[4:]
     o_slip, o_charge, o_cur, o_forces, o_tip = pl[3], qc[0], qc[1], ft[0], ft[1]
-    for i in range(rod_x.shape[0]):
-        _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
-               legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
-               o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
-               o_tip, o_cur, pl, o_pow, energy, rec, rec_off, rec_every, buf)
+    _motors(0, rod_x.shape[0], MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
+            scale, act, legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
+            o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
+            o_tip, o_cur, pl, o_pow, energy, rec, rec_off, rec_every, buf,
+            ramp_u0, ramp_dv, n_ramp, vbufs[0])
 
 
 @nb.njit(cache=True, parallel=True, _nrt=False)
 def _run_parallel(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                   legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
-                  o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, bufs, chunk,
-                  n_workers, nxt):
+                  o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, bufs,
+                  ramp_u0, ramp_dv, n_ramp, vbufs, chunk, n_workers, nxt):
     MT, tf, ti = _unpack(TB)
-    _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs)
+    _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs, n_ramp)
     m = rod_x.shape[0]
     o_x, o_v, o_pdamp, energy, o_pow = sc[0], sc[1], sc[2], sc[3], sc[4:]
     o_slip, o_charge, o_cur, o_forces, o_tip = pl[3], qc[0], qc[1], ft[0], ft[1]
@@ -772,11 +824,11 @@ def _run_parallel(TB, volts, rate, load, preload, mass, slope, mu_max, scale, ac
         buf = bufs[t]
         i0 = _fetch_add(nxt_addr, chunk)
         while i0 < m:
-            for i in range(i0, min(i0 + chunk, m)):
-                _motor(i, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale,
-                       act, legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
-                       o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
-                       o_tip, o_cur, pl, o_pow, energy, rec, rec_off, rec_every, buf)
+            _motors(i0, min(i0 + chunk, m), MT, tf, ti, volts, rate, load, preload, mass,
+                    slope, mu_max, scale, act, legs, rod_x, rod_v, fz, slip, charge, forces,
+                    pdamp, o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
+                    o_tip, o_cur, pl, o_pow, energy, rec, rec_off, rec_every, buf,
+                    ramp_u0, ramp_dv, n_ramp, vbufs[t])
             i0 = _fetch_add(nxt_addr, chunk)
 
 
@@ -784,7 +836,8 @@ def _run_parallel(TB, volts, rate, load, preload, mass, slope, mu_max, scale, ac
 class _Prepared:
     """The tables' arrays as the kernel takes them (one per tables, made once)."""
 
-    __slots__ = ("MT", "tf", "ti", "tb", "n_buf", "piecewise", "r2", "zero_rates", "buf")
+    __slots__ = ("MT", "tf", "ti", "tb", "n_buf", "piecewise", "r2", "zero_rates", "buf",
+                 "vbufs")
 
     def __init__(self, tables: MotorTables):
         self.MT = _modal_table(np.asarray(tables.W, float), np.asarray(tables.E, float))
@@ -804,37 +857,79 @@ class _Prepared:
         self.tb = _pack(self.MT, self.tf, self.ti)  # what the kernel takes: one argument
         self.n_buf = _buf_size(self.MT, self.tf, self.ti)  # the kernel's scratch per thread
         self.buf = np.empty((1, self.n_buf))  # the serial kernel's, reused by every call
+        self.vbufs: dict[int, np.ndarray] = {}
+
+    def vbuf(self, threads: int, n_ramp: int) -> np.ndarray:
+        """The serial kernel's buffer for a ramp's voltages, reused call after call."""
+        v = self.vbufs.get(n_ramp)
+        if v is None:
+            v = self.vbufs[n_ramp] = np.empty((threads, (n_ramp + 1) * N_ELECTRODES))
+        return v
+
+
+def _lane_blocks(Wg: np.ndarray) -> list[list[tuple[int, np.ndarray]]]:
+    """One rate's map W (n_in, ny) as blocks of :data:`MAP_LANES` lanes (column, rows).
+
+    Each column's non-zero rows (ascending) are cut into runs of at most d; the runs,
+    longest first, fill the blocks in order; d is the one that needs the fewest steps of
+    the blocks (a block runs as long as its longest lane). A column cut into several runs
+    is summed run by run (first run stored, later ones added)."""
+    ny = Wg.shape[1]
+    cols = [np.flatnonzero(Wg[:, c]) for c in range(ny)]
+    longest = max(1, max(len(r) for r in cols))
+    best = None
+    for d in range(longest, 0, -1):
+        lanes = [(c, rows[k:k + d]) for c, rows in enumerate(cols)
+                 for k in range(0, max(len(rows), 1), d)]
+        lanes.sort(key=lambda ln: -len(ln[1]))  # stable: runs of a column keep their order
+        blocks = [lanes[k:k + MAP_LANES] for k in range(0, len(lanes), MAP_LANES)]
+        cost = sum(len(blk[0][1]) for blk in blocks) + len(blocks)
+        if best is None or cost < best[0]:
+            best = (cost, blocks)
+    return best[1]
 
 
 def _modal_table(W, E) -> np.ndarray:
     """The leg maps W (G, n_in, ny) and E (G, 2, ny) packed for :func:`_map_legs`: one
-    float64 array, its int64 entries stored bit for bit. Layout: [ny, n_in, G, block
-    offset of each rate]; then per rate: ny + 1 column pointers (pair indices), the
-    offset of its E, the (row, value) pairs of W's non-zero entries column by column
-    (rows ascending), E (2, ny)."""
+    float64 array, its int64 entries stored bit for bit. Layout: [ny, n_in, G, offset of
+    each rate]; then per rate: the number of blocks, the offset of its E, the blocks of
+    :func:`_lane_blocks` (each [T, columns, modes, T x lanes (byte offset of the X row,
+    weight)]; a lane shorter than T is padded with zero terms in front, so its sum is the
+    same), E (2, ny)."""
     n_g, n_in, ny = W.shape
-    ints: list[int] = [ny, n_in, n_g] + [0] * n_g
-    vals: dict[int, float] = {}
+    words: list = [ny, n_in, n_g] + [0] * n_g
     for g in range(n_g):
-        ints[3 + g] = len(ints)
-        at_ptr = len(ints)
-        ints += [0] * (ny + 2)
-        if len(ints) % 2:
-            ints.append(0)
-        for c in range(ny):
-            ints[at_ptr + c] = len(ints) // 2
-            for j in np.flatnonzero(W[g, :, c]):
-                ints.append(int(j))
-                vals[len(ints)] = float(W[g, j, c])
-                ints.append(0)
-        ints[at_ptr + ny] = len(ints) // 2
-        ints[at_ptr + ny + 1] = len(ints)
-        for e in np.asarray(E[g], float).reshape(-1):
-            vals[len(ints)] = float(e)
-            ints.append(0)
-    mt = np.array(ints, np.int64).view(np.float64)
-    for k, x in vals.items():
-        mt[k] = x
+        words[3 + g] = len(words)
+        blocks = _lane_blocks(np.asarray(W[g], float))
+        at_e = len(words) + 1
+        words += [len(blocks), 0]
+        stored: set[int] = set()
+        for blk in blocks:
+            n_t = len(blk[0][1])
+            cols, modes = [0] * MAP_LANES, [2] * MAP_LANES
+            for k, (c, _) in enumerate(blk):
+                cols[k], modes[k] = c, (1 if c in stored else 0)
+                stored.add(c)
+            words += [n_t] + cols + modes
+            for t in range(n_t):
+                for k in range(MAP_LANES):
+                    if k < len(blk):
+                        c, rows = blk[k]
+                        tt = t - (n_t - len(rows))
+                    if k >= len(blk) or tt < 0:
+                        words += [0, 0.0]
+                    else:
+                        j = int(rows[tt])
+                        words += [32 * j, float(W[g, j, c])]  # X rows are 4 doubles apart
+        words[at_e] = len(words)
+        words += [float(e) for e in np.asarray(E[g], float).reshape(-1)]
+    mt = np.zeros(len(words))
+    mi = mt.view(np.int64)
+    for k, x in enumerate(words):
+        if isinstance(x, float):
+            mt[k] = x
+        else:
+            mi[k] = x
     return mt
 
 
@@ -880,29 +975,36 @@ def _record_layout(names, n_rec: int, m: int):
 def run(
     tables: MotorTables,
     state: MotorState,
-    volts: np.ndarray,
+    volts: np.ndarray | Ramp,
     cond: Conditions,
     rate: np.ndarray | None = None,
     record_every: int = 0,
     fields: tuple[str, ...] = (),
 ):
     """S = len(volts) - 1 steps through electrode voltages (S + 1, M, 8), or (S + 1, 1, 8)
-    shared by all motors, [V] at the step boundaries (see :mod:`piezo_env.physics.backends`),
-    in one compiled call."""
+    shared by all motors, [V] at the step boundaries, or a :class:`~.kernel.Ramp` of S
+    steps (see :mod:`piezo_env.physics.backends`), in one compiled call."""
     prep = tables.__dict__.get("_numba_prepared")
     pr = prep[1] if prep is not None and prep[0] is _TOKEN else _prepared(tables)
     legs0, rod_x, rod_v, fz0, slip0, charge0, forces0, pdamp0 = state
     m = rod_x.shape[0]
-    if type(volts) is not np.ndarray or volts.dtype is not _F64 \
-            or not volts.flags.c_contiguous:
-        volts = np.ascontiguousarray(volts, dtype=np.float64)
+    if type(volts) is Ramp:  # played in the kernel, never spelled out
+        u0, dv, n_ramp = _ramp_arrays(volts, m)
+        volts = _NO_VOLTS
+        n_steps = n_ramp
+    else:
+        if type(volts) is not np.ndarray or volts.dtype is not _F64 \
+                or not volts.flags.c_contiguous:
+            volts = np.ascontiguousarray(volts, dtype=np.float64)
+        u0 = dv = _NO_RAMP
+        n_ramp = 0
+        n_steps = volts.shape[0] - 1
     if rate is None:
         rates = pr.zero_rates.get(m)
         if rates is None:
             rates = pr.zero_rates[m] = np.zeros(m, np.int64)
     else:
         rates = np.asarray(rate, dtype=np.int64)
-    n_steps = volts.shape[0] - 1
     if n_steps <= 0:
         return RunResult(state, None, np.zeros(m), {})
     if record_every:
@@ -930,7 +1032,8 @@ def run(
         # (no nogil), so no two calls share it at once, and nothing handed out views it
         _run_serial(pr.tb, volts, rates, load, preload, mass, f.slope, f.mu_max, f.scale,
                     act, legs0, rod_x, rod_v, fz0, slip0, charge0, forces0, pdamp0,
-                    legs, fz, sc, pl, qc, ft, rec, rec_off, int(record_every), pr.buf)
+                    legs, fz, sc, pl, qc, ft, rec, rec_off, int(record_every), pr.buf,
+                    u0, dv, n_ramp, pr.vbuf(1, n_ramp))
     else:
         with _PARALLEL_LOCK:
             _PARALLEL["used"] = True
@@ -938,7 +1041,8 @@ def run(
             _run_parallel(pr.tb, volts, rates, load, preload, mass, f.slope, f.mu_max,
                           f.scale, act, legs0, rod_x, rod_v, fz0, slip0, charge0, forces0,
                           pdamp0, legs, fz, sc, pl, qc, ft, rec, rec_off, int(record_every),
-                          e((n_workers, pr.n_buf)),
+                          e((n_workers, pr.n_buf)), u0, dv, n_ramp,
+                          e((n_workers, (n_ramp + 1) * N_ELECTRODES)),
                           max(1, min(PARALLEL_CHUNK, m // (4 * n_workers))), n_workers,
                           np.zeros(1, np.int64))
     # (rows by index, not unpacked; tuple.__new__, not the named tuples' constructors: a
@@ -964,6 +1068,22 @@ def run(
 
 _F64 = np.dtype(np.float64)
 _EMPTY = np.empty(0)
+_NO_VOLTS = np.zeros((1, 1, N_ELECTRODES))  # (the kernel's volts while it plays a ramp)
+_NO_RAMP = np.zeros((1, N_ELECTRODES))
+
+
+def _ramp_arrays(ramp: Ramp, m: int):
+    """A ramp's (u0, dv, substeps) as the kernel takes them, checked."""
+    u0, dv, n, copies = ramp
+    if type(u0) is not np.ndarray or u0.dtype is not _F64 or not u0.flags.c_contiguous:
+        u0 = np.ascontiguousarray(u0, dtype=np.float64)
+    if type(dv) is not np.ndarray or dv.dtype is not _F64 or not dv.flags.c_contiguous:
+        dv = np.ascontiguousarray(dv, dtype=np.float64)
+    if u0.ndim != 2 or u0.shape[0] != m or u0.shape != dv.shape \
+            or u0.shape[1] * copies != N_ELECTRODES:
+        raise ValueError(f"a ramp's u0 and dv must have shape ({m}, C) with C x copies = "
+                         f"{N_ELECTRODES}, got {u0.shape}, {dv.shape} and copies={copies}")
+    return u0, dv, int(n)
 
 
 def step(

@@ -20,6 +20,7 @@ from ..kernel import (
     Conditions,
     MotorState,
     MotorTables,
+    Ramp,
     StepOutputs,
 )
 from . import RunResult
@@ -330,14 +331,17 @@ def _solve_stick(law, cond, normal, w, h, g, vn, z0, dt):
 def run(
     tables: MotorTables,
     state: MotorState,
-    volts: np.ndarray,
+    volts: np.ndarray | Ramp,
     cond: Conditions,
     rate: np.ndarray | None = None,
     record_every: int = 0,
     fields: tuple[str, ...] = (),
 ):
     """S = len(volts) - 1 steps through electrode voltages (S + 1, M, 8), or (S + 1, 1, 8)
-    shared by all motors, [V] at the step boundaries (see :mod:`piezo_env.physics.backends`)."""
+    shared by all motors, [V] at the step boundaries, or a :class:`~.kernel.Ramp` (its
+    voltages spelled out) (see :mod:`piezo_env.physics.backends`)."""
+    if isinstance(volts, Ramp):
+        volts = volts.voltages()
     n1, m = volts.shape[0], state.rod_x.shape[0]
     if volts.ndim != 3 or volts.shape[1] not in (1, m) or volts.shape[2] != 8:
         raise ValueError(f"volts must have shape (S + 1, {m}, 8) for the state's {m} motors, "
