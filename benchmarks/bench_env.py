@@ -149,9 +149,9 @@ def bench_vector(env_id: str, num_envs: int, seconds: float, repeats: int,
 def bench_kernel(num_envs: int, seconds: float, repeats: int, backends) -> dict:
     """{backend: {"env_steps_per_s", "steps"}}: the physics alone of ``make_vec``'s step,
     the backend's ``run`` over one control period (the env's own tables, state, conditions
-    and electrode array shape) with no driver, task or wrapper around it. It bounds what
-    any env layer over this kernel can reach."""
-    from piezo_env.physics import Trapezoid
+    and driver input: the ramps its driver plays for 64 drawn actions, made beforehand)
+    with no driver, task or wrapper around it. It bounds what any env layer over this
+    kernel can reach."""
     from piezo_env.physics.rollout import rollout
 
     steppers = {}
@@ -159,16 +159,16 @@ def bench_kernel(num_envs: int, seconds: float, repeats: int, backends) -> dict:
         venv = gym.make_vec("PiezoLegs-v0", num_envs=num_envs, backend=b)
         venv.reset(seed=0)
         core = venv.unwrapped.core
-        c = core.config
-        t = np.arange(64 * c.substeps + 1) * c.dt  # 64 control periods of the trapezoid
-        v = Trapezoid().electrodes(t)
-        elec = [np.ascontiguousarray(np.broadcast_to(
-            v[j * c.substeps:(j + 1) * c.substeps + 1, None], (c.substeps + 1, num_envs, 8)))
-            for j in range(64)]
+        rng = np.random.default_rng(0)
+        u, ramps = core.u, []
+        for _ in range(64):
+            a = rng.uniform(-1.0, 1.0, u.shape)
+            ramp, u, _ = core.player.ramp(a, u, 8 // u.shape[1])
+            ramps.append(ramp)
         state, k = [core.state], [0]
 
-        def step(core=core, elec=elec, state=state, k=k, b=b):
-            state[0] = rollout(core.model, state[0], elec[k[0] & 63], core.cond,
+        def step(core=core, ramps=ramps, state=state, k=k, b=b):
+            state[0] = rollout(core.model, state[0], ramps[k[0] & 63], core.cond,
                                backend=b).state
             k[0] += 1
 
