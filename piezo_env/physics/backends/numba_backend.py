@@ -584,8 +584,29 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
                 r_lo = 0.0
                 b_hi = np.inf
                 r_hi = 0.0
+                # the two breakpoints around the rod's speed at the start of the step go
+                # first: the new speed is mostly between them, and then the rest is skipped
+                g_lo = -np.inf
+                g_hi = np.inf
                 for jb in range(4 * N_LEGS):
                     b = stk[10 * N_LEGS + jb]
+                    if b <= v:
+                        if b > g_lo:
+                            g_lo = b
+                    elif b < g_hi:
+                        g_hi = b
+                for jb in range(4 * N_LEGS + 2):
+                    if jb == 0:
+                        b = g_lo
+                    elif jb == 1:
+                        b = g_hi
+                    else:
+                        b = stk[10 * N_LEGS + jb - 2]
+                    if b <= b_lo or b >= b_hi:
+                        # rho increases with v: a breakpoint outside the bracket so far
+                        # cannot narrow it (rho < 0 below b_lo, >= 0 above b_hi), so the
+                        # bracket is the one that evaluating all 16 finds
+                        continue
                     sf = 0.0
                     for l in range(N_LEGS):
                         sf += _stick_f(stk, 10 * l, w[l] - b)
