@@ -4,7 +4,9 @@ The physics backends compile the motor step; what remains outside it is the slew
 limiter over a sampled drive (one sample after the other, vectorised only over the
 outputs) and the sampling of the drives themselves (trapezoids and tables, many
 elementwise passes in numpy), which the open-loop baselines and their optimisers run on
-thousands of candidate drives. Each function here returns None where numba is not
+thousands of candidate drives, and the ramp driver's control period (targets, slew limit,
+volts cut off: a handful of array passes on every env step). Each function here returns
+None where numba is not
 installed, and the caller keeps its numpy code (the reference).
 """
 
@@ -14,7 +16,8 @@ import math
 
 import numpy as np
 
-__all__ = ["rate_limit_rows", "trapezoid_channels", "table_channels", "delta_channels"]
+__all__ = ["rate_limit_rows", "trapezoid_channels", "table_channels", "delta_channels",
+           "ramp_step"]
 
 try:
     import numba as _nb
@@ -99,8 +102,32 @@ if _nb is not None:
                 b = b if b > 0.0 else 0.0  # np.maximum(0.0, b)
                 unit = a if a < b else b  # np.minimum(a, b)
                 out[i, ch] = offset + amplitude * _clip01(unit)
+
+    @_nb.njit(cache=True)
+    def _ramp_step(a, u0, vmin, half, max_dv, dv, u1, clipped):  # pragma: no cover
+        m, c = a.shape
+        lo = -max_dv
+        e = np.empty(8)
+        for i in range(m):
+            for j in range(c):
+                d = (vmin + (a[i, j] + 1.0) * half) - u0[i, j]
+                x = d  # np.minimum(np.maximum(d, -max_dv), max_dv); a NaN passes through
+                if x < lo:
+                    x = lo
+                if x > max_dv:
+                    x = max_dv
+                dv[i, j] = x
+                u1[i, j] = u0[i, j] + x
+                e[j] = abs(d - x)
+            # np.add.reduce over the row, in numpy's order: four terms one after the
+            # other, eight as pairs of pairs
+            if c == 8:
+                clipped[i] = ((e[0] + e[1]) + (e[2] + e[3])) + ((e[4] + e[5]) + (e[6] + e[7]))
+            else:
+                clipped[i] = ((e[0] + e[1]) + e[2]) + e[3]
 else:  # pragma: no cover
     _rate_limit_rows = _trapezoid_channels = _table_channels = _delta_channels = None
+    _ramp_step = None
 
 
 def rate_limit_rows(target: np.ndarray, prev: np.ndarray, max_step: np.ndarray):
@@ -148,6 +175,19 @@ def delta_channels(phase, lags, reverse: bool, contact_fraction: float, offset: 
     _delta_channels(ph, lg, bool(reverse), float(contact_fraction), float(offset),
                     float(amplitude), out)
     return out
+
+
+def ramp_step(a: np.ndarray, u0: np.ndarray, vmin: float, half: float, max_dv: float):
+    """The ramp driver's control period for actions a (M, C) in [-1, 1] from outputs u0
+    (M, C) [V], both float64 in C order, C = 4 or 8: (dv, u0 + dv, volts cut off (M,)) with
+    target = vmin + (a + 1) half [V] and dv = clip(target - u0, -max_dv, max_dv), as
+    :meth:`~piezo_env.physics.driver.RampPlayer.ramp` computes them; None without numba."""
+    if _ramp_step is None:
+        return None
+    e = np.empty
+    dv, u1, clipped = e(a.shape), e(a.shape), e(a.shape[0])
+    _ramp_step(a, u0, vmin, half, max_dv, dv, u1, clipped)
+    return dv, u1, clipped
 
 
 def _f64(*arrays):

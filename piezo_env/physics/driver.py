@@ -162,6 +162,10 @@ class RampPlayer:
         object.__setattr__(self, "_consts", tuple(
             const(x) for x in (1.0, 0.5 * self.limits.span, self.limits.voltage_min,
                                -self.max_dv, self.max_dv)))
+        # the compiled ramp's: voltage_min, span / 2, max_dv
+        object.__setattr__(self, "_scalars", (float(self.limits.voltage_min),
+                                              float(0.5 * self.limits.span),
+                                              float(self.max_dv)))
 
     @property
     def max_dv(self) -> float:
@@ -174,6 +178,13 @@ class RampPlayer:
         by the slew limit (M,)). ``copies`` k > 1: the ramp's voltages come out k times side
         by side (the env's wiring feeds each channel to two legs); a backend's ``run``
         takes the ramp itself."""
+        if a.dtype is _F64 and u0.dtype is _F64 and a.shape[1] in (4, 8) \
+                and a.flags.c_contiguous and u0.flags.c_contiguous:
+            out = compiled.ramp_step(a, u0, self._scalars[0], self._scalars[1],
+                                     self._scalars[2])
+            if out is not None:  # (the same arithmetic, compiled: bit for bit)
+                dv, u1, clipped = out
+                return _new(Ramp, (u0, dv, self.substeps, copies)), u1, clipped
         one, half, vmin, neg_step, step = self._consts
         if a.dtype is _F64:
             target = vmin + (a + one) * half  # action_to_voltage(a, self.limits)

@@ -120,3 +120,32 @@ def test_limit_targets_clips_then_rate_limits_from_zero():
 def test_bad_limits_name_the_field(kw, word):
     with pytest.raises((ValueError, TypeError), match=word):
         DriverLimits(**kw)
+
+
+@pytest.mark.parametrize("m, c", [(1, 4), (7, 4), (1024, 4), (1, 8), (1024, 8)])
+def test_compiled_ramp_equals_numpy_bit_for_bit(m, c):
+    """RampPlayer.ramp takes the compiled form for float64 C-ordered inputs: dv, the end
+    outputs and the volts cut off equal the numpy expressions (target = V_min + (a + 1)
+    span / 2, dv = clip(target - u0, -max_dv, max_dv), cut = sum |target - u0 - dv|) bit
+    for bit, on actions that clip on most channels and on none; a Fortran-ordered copy
+    takes the numpy path and gives the same dv and outputs."""
+    player = RampPlayer(LIM, slew_rate=2e5, control_period=2.5e-5, substeps=2)
+    rng = np.random.default_rng(m + c)
+    half, vmin, mdv = 0.5 * LIM.span, LIM.voltage_min, player.max_dv
+    for spread in (1.0, 0.05):  # most channels slew-limited / none
+        u0 = rng.uniform(LIM.voltage_min, LIM.voltage_max, (m, c))
+        a = np.clip((u0 - vmin) / half - 1.0 + rng.uniform(-spread, spread, (m, c)), -1, 1)
+        ramp, u1, cut = player.ramp(a, u0, 8 // c)
+        d = (vmin + (a + 1.0) * half) - u0
+        dv = np.minimum(np.maximum(d, -mdv), mdv)
+        np.testing.assert_array_equal(ramp.dv, dv)
+        np.testing.assert_array_equal(u1, u0 + dv)
+        np.testing.assert_array_equal(cut, np.add.reduce(np.abs(d - dv), 1))
+        assert ramp.u0 is u0 and ramp.substeps == 2 and ramp.copies == 8 // c
+        if spread == 1.0:  # most rows sum several non-zero terms (their order matters)
+            assert np.mean(np.sum(np.abs(d - dv) > 0.0, axis=1) > 1) > 0.5
+        ramp_f, u1_f, cut_f = player.ramp(np.asfortranarray(a), np.asfortranarray(u0), 8 // c)
+        np.testing.assert_array_equal(ramp_f.dv, ramp.dv)
+        np.testing.assert_array_equal(u1_f, u1)
+        # (numpy sums a Fortran-ordered row in another order: equal to rounding, 2 ulp)
+        np.testing.assert_allclose(cut_f, cut, rtol=4.5e-16, atol=0.0)
