@@ -6,8 +6,7 @@ outputs) and the sampling of the drives themselves (trapezoids and tables, many
 elementwise passes in numpy), which the open-loop baselines and their optimisers run on
 thousands of candidate drives, and the ramp driver's control period (targets, slew limit,
 volts cut off: a handful of array passes on every env step). Each function here returns
-None where numba is not
-installed, and the caller keeps its numpy code (the reference).
+None where numba is not installed, and the caller keeps its numpy code (the reference).
 """
 
 from __future__ import annotations
