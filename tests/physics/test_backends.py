@@ -454,3 +454,52 @@ def test_lane_blocks_cover_every_term_once():
                 first.setdefault(c, b)
         np.testing.assert_array_equal(seen, (w != 0).astype(int))
         assert set(first) == set(range(w.shape[1]))  # every column is written
+
+
+def test_modal_map_table_holds_every_weight_once():
+    """The tables' leg maps have the modal structure (each mode's rows reach only its own
+    two columns and the outputs), so the kernel runs the modal map; its weight table read
+    back in the documented order rebuilds W exactly, every other entry of W being 0."""
+    for dts in (DEFAULT_DT, DTS):
+        tables = motor_tables(CAL, dts, "stiction")
+        for wg in np.asarray(tables.W, float):
+            assert NB._is_modal(wg)
+            words = NB._modal_weights(wg)
+            r = (wg.shape[0] - 6) // 2
+            back = np.zeros_like(wg)
+            ins, outs = range(2 * r, 2 * r + 6), range(2 * r, 2 * r + 5)
+            it = iter(words)
+            for o in outs:
+                for k in ins:
+                    back[k, o] = next(it)
+            for i in range(r):
+                for c in (i, r + i):
+                    back[i, c], back[r + i, c] = next(it), next(it)
+                    for k in ins:
+                        back[k, c] = next(it)
+                for j in (i, r + i):
+                    for o in outs:
+                        back[j, o] = next(it)
+            assert next(it, None) is None
+            np.testing.assert_array_equal(back, wg)
+    off = np.zeros((18, 17))
+    off[0, 1] = 1.0  # mode 0's row reaching mode 1's column: not modal
+    assert not NB._is_modal(off) and not NB._is_modal(np.zeros((18, 16)))
+
+
+def test_general_map_path_agrees_with_numpy(monkeypatch):
+    """A leg map without the modal structure runs through the general sparse schedule
+    (:func:`_lane_blocks`): forced onto the real tables, numba = numpy to 1e-10 over
+    3,000 steps, multi-rate, 7 motors."""
+    monkeypatch.setattr(NB, "_is_modal", lambda wg: False)
+    tables = MotorTables(CAL, DTS, "stiction")  # a fresh one: prepared with the patch
+    mi = NB._prepared(tables).MT.view(np.int64)
+    assert mi[mi[3]] > 0  # the first rate's table holds lane blocks (modal ones: -1)
+    m = 7
+    cond = tables.conditions(m, load=np.linspace(0.0, 6.0, m))
+    rate = np.arange(m) % 2
+    volts = np.ascontiguousarray(np.broadcast_to(
+        Trapezoid().electrodes(np.arange(3001) * DEFAULT_DT)[:, None], (3001, m, 8)))
+    st = tables.initial_state(m)
+    _agree(NB.run(tables, st, volts, cond, rate, record_every=1),
+           NP.run(tables, st, volts, cond, rate, record_every=1))

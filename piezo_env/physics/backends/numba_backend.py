@@ -4,8 +4,10 @@
 reduction across motors, so results do not depend on the thread count or the batch size),
 each motor's steps in a loop whose state stays in registers and small local arrays. The
 step is the reference's (:mod:`.numpy_backend`, physics in :mod:`piezo_env.physics.kernel`):
-the fused leg maps W and E (the four legs at once as 4-wide vectors, over W's non-zero
-entries only, eight independent sums at a time), the sorted-prefix normal-load sharing,
+the fused leg maps W and E (the four legs at once as 4-wide vectors; W's modal structure,
+each mode's rows reaching only its own two columns and the outputs, lets the map read each
+weight and each input once, and a map without it runs W's non-zero entries eight sums at
+a time), the sorted-prefix normal-load sharing,
 the exact saturated solve of piecewise-linear friction laws, the safeguarded Newton of
 smooth ones, the rod, charges, currents and powers; results agree with it to rounding
 (~1e-13 relative after 10^4 steps).
@@ -171,7 +173,9 @@ def _law_callbacks(law) -> tuple[int, int]:
 
 # --- the modal map, the four legs side by side ------------------------------------------
 # The leg maps run on (4,)-vectors of the four legs: X (n_in, 4) holds the map's inputs
-# [q, q', V0, V1, F0] row by row, Y (ny, 4) its outputs. Each column of W is summed over
+# [q, q', V0, V1, F0] row by row, Y (ny, 4) its outputs. The reduced leg's maps have the
+# modal structure that _map_modal runs (the inputs and the output sums in registers);
+# the general path below takes any other map. In it each column of W is summed over
 # its non-zero rows only (the skipped terms are exact zeros), in runs of ascending rows
 # that run eight at a time side by side (:func:`_lane_blocks`), each term a fused
 # multiply-add (llvm.fma: correctly rounded on every CPU, in hardware where it has one).
@@ -245,6 +249,77 @@ def _map_legs(typingctx, y, x, sched, n_blocks):
             step_words = builder.add(ir.Constant(_I64, head),
                                      builder.mul(n_t, ir.Constant(_I64, 2 * MAP_LANES)))
             builder.store(builder.gep(sp, [step_words]), cur)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+MODAL_WEIGHTS = 26
+"""Weights per mode in the modal map's table (see :func:`_map_modal`)."""
+
+
+@intrinsic
+def _map_modal(typingctx, y, x, wts, r):
+    """Y = the leg map of X for a map of modal structure (:func:`_is_modal`): mode i's
+    rows (q_i, q'_i) reach only its own columns (q_i, q'_i) and the five outputs; the six
+    input rows (V0, V1, F0) reach every column.
+
+    y, x: addresses of Y (ny, 4) and X (n_in, 4); wts: address of the rate's weights (30
+    for inputs -> outputs, [output o][input k], then per mode :data:`MODAL_WEIGHTS`:
+    q_i's column from (q_i, q'_i, inputs), q'_i's column the same, the outputs from q_i,
+    then from q'_i); r: the number of modes. The inputs and the output sums stay in
+    registers: each weight is read once and each X row once."""
+    sig = types.void(y, x, wts, r)
+
+    def codegen(context, builder, signature, args):
+        yp = builder.inttoptr(args[0], _VEC4.as_pointer())
+        xp = builder.inttoptr(args[1], _VEC4.as_pointer())
+        wp = builder.inttoptr(args[2], ir.DoubleType().as_pointer())
+        n_r = args[3]
+        fma = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(_VEC4, [_VEC4] * 3), "llvm.fma.v4f64")
+
+        def c64(k):
+            return ir.Constant(_I64, k)
+
+        def wt(idx):
+            return _splat4(builder, builder.load(builder.gep(wp, [idx])))
+
+        def row(idx):
+            return builder.load(builder.gep(xp, [idx]), align=8)
+
+        two_r = builder.mul(n_r, c64(2))
+        xin = [row(builder.add(two_r, c64(k))) for k in range(6)]
+        accs = []
+        for o in range(5):
+            a = builder.fmul(xin[0], wt(c64(6 * o)))
+            for k in range(1, 6):
+                a = builder.call(fma, [xin[k], wt(c64(6 * o + k)), a])
+            acc = cgutils.alloca_once(builder, _VEC4)
+            builder.store(a, acc)
+            accs.append(acc)
+        with cgutils.for_range(builder, n_r) as loop:
+            i = loop.index
+            base = builder.add(c64(30), builder.mul(i, c64(MODAL_WEIGHTS)))
+
+            def w_at(k):
+                return wt(builder.add(base, c64(k)))
+
+            ri = builder.add(n_r, i)
+            xq = row(i)
+            xd = row(ri)
+            for col, at in ((i, 0), (ri, 8)):
+                a = builder.fmul(xq, w_at(at))
+                a = builder.call(fma, [xd, w_at(at + 1), a])
+                for k in range(6):
+                    a = builder.call(fma, [xin[k], w_at(at + 2 + k), a])
+                builder.store(a, builder.gep(yp, [col]), align=8)
+            for o, acc in enumerate(accs):
+                a = builder.call(fma, [xq, w_at(16 + o), builder.load(acc)])
+                builder.store(builder.call(fma, [xd, w_at(21 + o), a]), acc)
+        for o, acc in enumerate(accs):
+            builder.store(builder.load(acc), builder.gep(yp, [builder.add(two_r, c64(o))]),
+                          align=8)
         return context.get_dummy_value()
 
     return sig, codegen
@@ -506,7 +581,10 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
                 buf[oX + 4 * (r2 + 1) + l] = vf[v0 + 2 * l + 1] * a_i
                 buf[oX + 4 * (r2 + 2) + l] = vf[v1 + 2 * l] * a_i
                 buf[oX + 4 * (r2 + 3) + l] = vf[v1 + 2 * l + 1] * a_i
-            _map_legs(y_addr, x_addr, w_blocks, n_blocks)
+            if n_blocks < 0:  # a map of modal structure
+                _map_modal(y_addr, x_addr, w_blocks, r)
+            else:
+                _map_legs(y_addr, x_addr, w_blocks, n_blocks)
             for l in range(N_LEGS):
                 a_free[l] = buf[oY + 4 * r2 + l]
                 w[l] = buf[oY + 4 * (r2 + 2) + l]
@@ -910,10 +988,49 @@ def _lane_blocks(Wg: np.ndarray) -> list[list[tuple[int, np.ndarray]]]:
     return best[1]
 
 
+def _modal_mask(n_in: int, ny: int) -> np.ndarray:
+    """Where a map of modal structure may be non-zero: W (2r + 6, 2r + 5), rows [q, q',
+    inputs], columns [q, q', outputs]; mode i's rows reach columns i, r + i and the five
+    outputs, the six input rows every column."""
+    r = (n_in - 6) // 2
+    mask = np.zeros((n_in, ny), bool)
+    for i in range(r):
+        for j in (i, r + i):
+            mask[j, [i, r + i]] = True
+            mask[j, 2 * r:] = True
+    mask[2 * r:] = True
+    return mask
+
+
+def _is_modal(Wg) -> bool:
+    """Whether the map W (n_in, ny) has the modal structure :func:`_map_modal` runs."""
+    n_in, ny = Wg.shape
+    if n_in < 6 or (n_in - 6) % 2 or ny != n_in - 1:
+        return False
+    return not np.any((np.asarray(Wg) != 0.0) & ~_modal_mask(n_in, ny))
+
+
+def _modal_weights(Wg: np.ndarray) -> list[float]:
+    """W in :func:`_map_modal`'s order: inputs -> outputs [o][k], then per mode i: column
+    i from (q_i, q'_i, the inputs), column r + i the same, the outputs from q_i, from q'_i."""
+    r = (Wg.shape[0] - 6) // 2
+    ins = range(2 * r, 2 * r + 6)
+    outs = range(2 * r, 2 * r + 5)
+    words = [float(Wg[k, o]) for o in outs for k in ins]
+    for i in range(r):
+        for c in (i, r + i):
+            words += [float(Wg[i, c]), float(Wg[r + i, c])] + [float(Wg[k, c]) for k in ins]
+        words += [float(Wg[i, o]) for o in outs] + [float(Wg[r + i, o]) for o in outs]
+    assert len(words) == 30 + MODAL_WEIGHTS * r
+    return words
+
+
 def _modal_table(W, E) -> np.ndarray:
-    """The leg maps W (G, n_in, ny) and E (G, 2, ny) packed for :func:`_map_legs`: one
-    float64 array, its int64 entries stored bit for bit. Layout: [ny, n_in, G, offset of
-    each rate]; then per rate: the number of blocks, the offset of its E, the blocks of
+    """The leg maps W (G, n_in, ny) and E (G, 2, ny) packed for :func:`_map_modal` or
+    :func:`_map_legs`: one float64 array, its int64 entries stored bit for bit. Layout:
+    [ny, n_in, G, offset of each rate]; then per rate of modal structure: -1, the offset
+    of its E, the weights of :func:`_modal_weights`, E (2, ny); per other rate: the number
+    of blocks, the offset of its E, the blocks of
     :func:`_lane_blocks` (each [T, columns, modes, T x lanes (byte offset of the X row,
     weight)]; a lane shorter than T is padded with zero terms in front, so its sum is the
     same), E (2, ny)."""
@@ -921,6 +1038,12 @@ def _modal_table(W, E) -> np.ndarray:
     words: list = [ny, n_in, n_g] + [0] * n_g
     for g in range(n_g):
         words[3 + g] = len(words)
+        if _is_modal(W[g]):
+            at_e = len(words) + 1
+            words += [-1, 0] + _modal_weights(np.asarray(W[g], float))
+            words[at_e] = len(words)
+            words += [float(e) for e in np.asarray(E[g], float).reshape(-1)]
+            continue
         blocks = _lane_blocks(np.asarray(W[g], float))
         at_e = len(words) + 1
         words += [len(blocks), 0]
