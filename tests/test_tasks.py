@@ -167,3 +167,24 @@ def test_sqrt_load_feature(env_id):
     assert env.observation_space.high[-1] == pytest.approx(50.0 ** 0.5, rel=1e-6)
     with pytest.raises(ValueError, match="load_feature = 'log' is invalid"):
         gym.make(env_id, observe_load=True, load_feature="log")
+
+
+def test_observations_clip_to_the_bounds_at_every_batch_size():
+    """A batch of 40 (bounds repeated per motor) and of 1 (bounds per column) clip the same
+    way: readings beyond the bounds come out at the bound (HoldStill's +/- 1e5 mm/s and
+    +/- 1e6 um), others unchanged, and motor j of the batch reads as motor j alone."""
+    from piezo_env.config import PiezoLegsConfig
+
+    task = HoldStill(PiezoLegsConfig())
+    v = np.linspace(-300.0, 300.0, 40)  # [m/s]: up to 3e5 mm/s
+    x = np.linspace(-2.0, 2.0, 40)  # [m]: up to 2e6 um
+
+    class Core:  # just what the two readers take
+        def __init__(self, idx):
+            self.num_envs, self.v_meas, self.x_meas = len(idx), v[idx], x[idx]
+
+    batch = task.observe(Core(np.arange(40)))
+    want = np.stack([np.clip(v * 1e3, -1e5, 1e5), np.clip(x * 1e6, -1e6, 1e6)], 1)
+    np.testing.assert_array_equal(batch, want.astype(np.float32))
+    for j in (0, 7, 39):
+        np.testing.assert_array_equal(task.observe(Core(np.array([j])))[0], batch[j])

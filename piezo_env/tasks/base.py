@@ -129,6 +129,7 @@ class Task(ABC):
             hi += [f.high] * f.size
         self._lo = np.asarray(lo, np.float32)
         self._hi = np.asarray(hi, np.float32)
+        self._full_bounds: tuple[np.ndarray, np.ndarray] | None = None
         # the step path's constants: where each block goes in the observation, and the
         # weights and limits as float64 0-d arrays (the same arithmetic as the Python
         # floats, without their conversion in every operation)
@@ -158,15 +159,27 @@ class Task(ABC):
 
     def observe(self, core: PiezoLegsCore) -> np.ndarray:
         """Observations of all motors, (N, D) float32, clipped to the bounds."""
-        obs = np.empty((core.num_envs, self._lo.size), np.float32)
+        n = core.num_envs
+        obs = np.empty((n, self._lo.size), np.float32)
         cols = obs.T  # (D, N): a block's rows are the observation's columns
         for read, j, size in self._layout:  # a few blocks, each (N, size) at once
             if size == 1:
                 cols[j] = read(core)
             else:
                 cols[j:j + size] = read(core).T
-        np.maximum(obs, self._lo, out=obs)  # np.clip to the bounds, with less overhead
-        return np.minimum(obs, self._hi, out=obs)
+        lo, hi = self._bounds_for(n)
+        np.maximum(obs, lo, out=obs)  # np.clip to the bounds, with less overhead
+        return np.minimum(obs, hi, out=obs)
+
+    def _bounds_for(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The bounds (D,) for one motor, or repeated (N, D) for a batch: a flat pass
+        instead of N short rows of D (the same values)."""
+        if n < 16:
+            return self._lo, self._hi
+        full = self._full_bounds
+        if full is None or full[0].shape[0] != n:
+            full = self._full_bounds = (np.tile(self._lo, (n, 1)), np.tile(self._hi, (n, 1)))
+        return full
 
     @classmethod
     def make_options(cls, options: dict | None):
