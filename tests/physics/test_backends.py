@@ -25,6 +25,7 @@ from piezo_env.physics.simulate import DEFAULT_DT
 from piezo_env.validate import energy_balance
 
 numba = pytest.importorskip("numba")
+numba_tables = pytest.importorskip("piezo_env.physics.backends.numba_tables")
 NB = get_backend("numba")
 NP = get_backend("numpy")
 CAL = calibrated_params()
@@ -447,8 +448,8 @@ def test_lane_blocks_cover_every_term_once():
     for w in maps:
         seen = np.zeros(w.shape, int)
         first = {}
-        for b, blk in enumerate(NB._lane_blocks(w)):
-            assert 1 <= len(blk) <= NB.MAP_LANES
+        for b, blk in enumerate(numba_tables._lane_blocks(w)):
+            assert 1 <= len(blk) <= numba_tables.MAP_LANES
             for c, rows in blk:
                 seen[rows, c] += 1
                 first.setdefault(c, b)
@@ -463,8 +464,8 @@ def test_modal_map_table_holds_every_weight_once():
     for dts in (DEFAULT_DT, DTS):
         tables = motor_tables(CAL, dts, "stiction")
         for wg in np.asarray(tables.W, float):
-            assert NB._is_modal(wg)
-            words = NB._modal_weights(wg)
+            assert numba_tables._is_modal(wg)
+            words = numba_tables._modal_weights(wg)
             r = (wg.shape[0] - 6) // 2
             back = np.zeros_like(wg)
             ins, outs = range(2 * r, 2 * r + 6), range(2 * r, 2 * r + 5)
@@ -484,14 +485,14 @@ def test_modal_map_table_holds_every_weight_once():
             np.testing.assert_array_equal(back, wg)
     off = np.zeros((18, 17))
     off[0, 1] = 1.0  # mode 0's row reaching mode 1's column: not modal
-    assert not NB._is_modal(off) and not NB._is_modal(np.zeros((18, 16)))
+    assert not numba_tables._is_modal(off) and not numba_tables._is_modal(np.zeros((18, 16)))
 
 
 def test_general_map_path_agrees_with_numpy(monkeypatch):
     """A leg map without the modal structure runs through the general sparse schedule
     (:func:`_lane_blocks`): forced onto the real tables, numba = numpy to 1e-10 over
     3,000 steps, multi-rate, 7 motors."""
-    monkeypatch.setattr(NB, "_is_modal", lambda wg: False)
+    monkeypatch.setattr(numba_tables, "_is_modal", lambda wg: False)
     tables = MotorTables(CAL, DTS, "stiction")  # a fresh one: prepared with the patch
     mi = NB._prepared(tables).MT.view(np.int64)
     assert mi[mi[3]] > 0  # the first rate's table holds lane blocks (modal ones: -1)

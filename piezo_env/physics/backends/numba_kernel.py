@@ -1,0 +1,602 @@
+"""The numba backend's compiled kernel: every motor's S steps in one call, serial or in
+parallel over chunks of motors (see :mod:`.numba_backend` for the Python side and
+:mod:`.numba_ir` for the hand-written vector IR it inlines). The step is the numpy
+reference's (:mod:`.numpy_backend`) arithmetic, in one function whose state stays in
+registers and one scratch buffer per thread.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from ..kernel import N_ELECTRODES, N_LEGS, StepOutputs
+from .numba_ir import _add_forces, _call_band, _call_eval, _fetch_add, _map_legs, _map_modal
+
+_FIELDS = StepOutputs._fields
+_FIELD_INDEX = {k: i for i, k in enumerate(_FIELDS)}
+_FIELD_SIZE = {"rod_x": 1, "rod_v": 1, "tip": 2 * N_LEGS, "tip_velocity": N_LEGS,
+               "normal": N_LEGS, "friction": N_LEGS, "slip": N_LEGS, "charge": N_ELECTRODES,
+               "current": N_ELECTRODES, "electrical_power": 1, "mechanical_power": 1,
+               "friction_power": 1, "damping_power": 1}
+_FIELD_SHAPE = {k: (() if n == 1 else (N_LEGS, 2) if k == "tip" else (n,))
+                for k, n in _FIELD_SIZE.items()}
+# the per-motor output vector of one step, fields side by side in StepOutputs order
+_FIELD_AT = {}
+_at = 0
+for _k in _FIELDS:
+    _FIELD_AT[_k] = _at
+    _at += _FIELD_SIZE[_k]
+N_OUT = _at
+del _at, _k
+_NO_RECORD = np.full((len(_FIELDS), 3), -1, np.int64)
+
+
+# --- the per-motor kernel ---------------------------------------------------------------
+@nb.njit(cache=True, inline="always")
+def _sort8(bp, d, bs, ds):
+    """bs, ds = bp, d sorted by bp (stable insertion sort; ties keep their order)."""
+    for i in range(8):
+        b = bp[i]
+        x = d[i]
+        j = i
+        while j > 0 and bs[j - 1] > b:
+            bs[j] = bs[j - 1]
+            ds[j] = ds[j - 1]
+            j -= 1
+        bs[j] = b
+        ds[j] = x
+
+
+@nb.njit(cache=True, inline="always")
+def _stick_f(nd, o, s):
+    """f(s) of one contact from its nodes nd[o:o + 10] = (s1..s4, f1..f4, a_pl, a_el)
+    (numpy_backend.stick_friction)."""
+    if s <= nd[o]:
+        return nd[o + 4]
+    if s <= nd[o + 1]:
+        return nd[o + 4] + nd[o + 8] * (s - nd[o])
+    if s <= nd[o + 2]:
+        return nd[o + 5] + nd[o + 9] * (s - nd[o + 1])
+    if s <= nd[o + 3]:
+        return nd[o + 6] + nd[o + 8] * (s - nd[o + 2])
+    return nd[o + 7]
+
+
+@nb.njit(cache=True, inline="always")
+def _take(buf, at, n):
+    return buf[at:at + n]
+
+
+@nb.njit(cache=True, inline="always")
+def _scratch_size(n_in, ny, n_p):
+    """The kernel's scratch (float64s): X, Y, the per-leg and per-breakpoint arrays, the
+    charges, the law's parameters and outputs, the stick solve's nodes, the outputs."""
+    return N_LEGS * (n_in + ny) + 12 * N_LEGS + 6 * 2 * N_LEGS + N_ELECTRODES \
+        + (3 + n_p) + 4 + 14 * N_LEGS + N_OUT
+
+
+# _motors and the two kernels are compiled without numba's reference counting (_nrt=False):
+# with it, every array argument costs an atomic increment and decrement per call. So
+# nothing in them allocates: the scratch comes from ``buf`` (one per thread). The scratch
+# views are made once per call of _motors, not per motor, and the legs' (n, 4) arrays X
+# and Y are indexed flat: views made per motor (and 2-D views' strided indexing) cost more
+# than two steps' arithmetic.
+@nb.njit(cache=True, _nrt=False)
+def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
+            legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
+            o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
+            o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every, buf,
+            ramp_u0, ramp_dv, n_ramp, vbuf):
+    """Motors i0 <= i < i1 through all steps; writes their final state, last outputs and
+    energy. n_ramp > 0: the voltages are the ramp (ramp_u0, ramp_dv) over n_ramp steps
+    (kernel.Ramp; played into vbuf, (n_ramp + 1) x 8, motor by motor) instead of volts.
+
+    tf: the tables' floats [cap (2x2), Newton margin, damping (r), dts (G), contact step
+    stiffness (G), transverse step mobility (G), law constants]; ti: the ints [eval
+    callback, band callback, piecewise linear, Newton iterations, r, G]."""
+    law_eval = ti[0]
+    law_band = ti[1]
+    piecewise = ti[2] != 0
+    n_newton = ti[3]
+    r = ti[4]
+    n_g = ti[5]
+    r2 = 2 * r
+    c00 = tf[0]
+    c01 = tf[1]
+    c10 = tf[2]
+    c11 = tf[3]
+    margin = tf[4]
+    damping = tf[5:5 + r]
+    at_steps = 5 + r
+    law_p = tf[at_steps + 3 * n_g:]
+    n_p = law_p.shape[0]
+    MI = MT.view(np.int64)
+    ny = MI[0]  # 2r + 5: [q, q', a, y, y', motional charge (2)]
+    n_in = MI[1]  # 2r + 6: [q, q', V0 (2), V1 (2), F0 (2)]
+    mt_addr = MT.ctypes.data
+    ramp = n_ramp > 0
+    n_steps = n_ramp if ramp else volts.shape[0] - 1
+    n_ch = ramp_u0.shape[1]
+    n_rec = rec_off.shape[0]
+    # records are motor-major, (M, records, ...) per field: each motor writes its own
+    # consecutive rows (time-major writes would land a page apart, one TLB miss each);
+    # run() hands them out as (records, M, ...) views
+    n_records = n_steps // rec_every if rec_every > 0 else 0
+    shared = ramp or volts.shape[1] == 1  # (S + 1, 1, 8): one drive for every motor
+    vf = vbuf if ramp else volts.reshape(-1)
+    n_v = N_ELECTRODES if ramp else volts.shape[1] * N_ELECTRODES
+    legs_f = legs.reshape(-1)
+    o_legs_f = o_legs.reshape(-1)
+    nl2 = N_LEGS * r2
+    # scratch: X (n_in, 4), the map's inputs [q, q', V0, V1, F0] leg by leg (X[j, l] at
+    # oX + 4 j + l), then Y (ny, 4), its outputs; the rest as 1-D views
+    oX = 0
+    oY = N_LEGS * n_in
+    oQ = oX  # q[l, j] = X[j, l], j < 2r
+    oF = oX + N_LEGS * (r2 + 4)  # F0: f[l, 0] = X[2r + 4, l], f[l, 1] = X[2r + 5, l]
+    at = oY + N_LEGS * ny
+    z = _take(buf, at, N_LEGS)
+    vs = _take(buf, at + 4, N_LEGS)
+    a_free = _take(buf, at + 8, N_LEGS)
+    w = _take(buf, at + 12, N_LEGS)
+    srt = _take(buf, at + 16, N_LEGS)
+    normal = _take(buf, at + 20, N_LEGS)
+    fric = _take(buf, at + 24, N_LEGS)
+    alpha = _take(buf, at + 28, N_LEGS)
+    gamma = _take(buf, at + 32, N_LEGS)
+    vs_lin = _take(buf, at + 36, N_LEGS)
+    fmax = _take(buf, at + 40, N_LEGS)
+    half = _take(buf, at + 44, N_LEGS)
+    at += 12 * N_LEGS
+    bp = _take(buf, at, 2 * N_LEGS)
+    dsl = _take(buf, at + 8, 2 * N_LEGS)
+    bs = _take(buf, at + 16, 2 * N_LEGS)
+    ds = _take(buf, at + 24, 2 * N_LEGS)
+    sl = _take(buf, at + 32, 2 * N_LEGS)
+    rr = _take(buf, at + 40, 2 * N_LEGS)
+    at += 12 * N_LEGS
+    chg = _take(buf, at, N_ELECTRODES)
+    at += N_ELECTRODES
+    # the law's per-motor parameters [slope, mu_max, scale, *constants] and its outputs
+    p = _take(buf, at, 3 + n_p)
+    at += 3 + n_p
+    for j in range(n_p):
+        p[3 + j] = law_p[j]
+    lo = _take(buf, at, 4)
+    at += 4
+    # stick solve: the four nodes (s, f) of each leg, its two slopes, 16 breakpoints
+    stk = _take(buf, at, 14 * N_LEGS)
+    at += 14 * N_LEGS
+    out = _take(buf, at, N_OUT)
+    p_addr = p.ctypes.data
+    lo_addr = lo.ctypes.data
+    x_addr = buf.ctypes.data + 8 * oX
+    y_addr = buf.ctypes.data + 8 * oY
+    f_addr = buf.ctypes.data + 8 * oF
+    band_key0 = np.nan  # the law's band is recomputed only when its parameters change
+    band_key1 = np.nan
+    band_key2 = np.nan
+    kb = 0.0
+    mub = 0.0
+    muc = -1.0
+    s0b = -1.0
+    for i in range(i0, i1):
+        g_rate = rate[i]
+        dt = tf[at_steps + g_rate]
+        kc = tf[at_steps + n_g + g_rate]
+        h = tf[at_steps + 2 * n_g + g_rate]
+        mt_at = MI[3 + g_rate]  # this rate's blocks, then E, in the modal table
+        n_blocks = MI[mt_at]
+        w_blocks = mt_addr + 8 * (mt_at + 2)
+        w_e = mt_addr + 8 * MI[mt_at + 1]
+        a_i = act[i, 0, 0]
+        m_i = mass[i]
+        load_i = load[i]
+        pre_k = preload[i] / kc
+        gg = (0.5 * dt) / m_i
+        if ramp:  # the ramp's voltages at the step boundaries, as kernel.Ramp.voltages
+            for e in range(N_ELECTRODES):
+                c = e % n_ch
+                u0 = ramp_u0[i, c]
+                du = ramp_dv[i, c]
+                vbuf[e] = u0
+                for j in range(1, n_ramp):
+                    vbuf[j * N_ELECTRODES + e] = u0 + du * (j / n_ramp)
+                vbuf[n_ramp * N_ELECTRODES + e] = u0 + du
+        # the motor's state into the scratch
+        lo_i = i * nl2
+        for l in range(N_LEGS):
+            for j in range(r2):
+                buf[oQ + 4 * j + l] = legs_f[lo_i + l * r2 + j]
+        x = rod_x[i]
+        v = rod_v[i]
+        for l in range(N_LEGS):
+            z[l] = fz[i, l]
+            vs[l] = slip[i, l]
+            buf[oF + l] = forces[i, l, 0]
+            buf[oF + 4 + l] = forces[i, l, 1]
+        for e in range(N_ELECTRODES):
+            chg[e] = charge[i, e]
+        pd = pdamp[i]
+        p[0] = slope[i, 0]
+        p[1] = mu_max[i, 0]
+        p[2] = scale[i, 0]
+        if piecewise and not (p[0] == band_key0 and p[1] == band_key1
+                              and p[2] == band_key2):
+            # band: (slope, saturation), then the stick level and the elastic-plastic
+            # stiffness (each left at -1 by laws without one; rigid contacts have none)
+            lo[2] = -1.0
+            lo[3] = -1.0
+            _call_band(law_band, p_addr, lo_addr)
+            kb = lo[0]
+            mub = lo[1]
+            muc = lo[2]
+            s0b = lo[3]
+            band_key0 = p[0]
+            band_key1 = p[1]
+            band_key2 = p[2]
+        stick = muc >= 0.0
+        stateful = stick and s0b >= 0.0
+        zc = muc / s0b if stateful else 0.0
+        ke = kb + s0b * dt
+        e_acc = 0.0
+        t_rec = 0
+        iv = 0 if shared else i * N_ELECTRODES
+        for k in range(1, n_steps + 1):
+            v0 = (k - 1) * n_v + iv  # volts[k - 1, motor] at vf[v0:v0 + 8]
+            v1 = k * n_v + iv
+            # legs: y = [q, q', V0, V1, F0] @ W (q and F0 are in X already)
+            for l in range(N_LEGS):
+                buf[oX + 4 * r2 + l] = vf[v0 + 2 * l] * a_i
+                buf[oX + 4 * (r2 + 1) + l] = vf[v0 + 2 * l + 1] * a_i
+                buf[oX + 4 * (r2 + 2) + l] = vf[v1 + 2 * l] * a_i
+                buf[oX + 4 * (r2 + 3) + l] = vf[v1 + 2 * l + 1] * a_i
+            if n_blocks < 0:  # a map of modal structure
+                _map_modal(y_addr, x_addr, w_blocks, r)
+            else:
+                _map_legs(y_addr, x_addr, w_blocks, n_blocks)
+            for l in range(N_LEGS):
+                a_free[l] = buf[oY + 4 * r2 + l]
+                w[l] = buf[oY + 4 * (r2 + 2) + l]
+            # normal load sharing: sorted-prefix rule
+            for l in range(N_LEGS):
+                b = a_free[l]
+                j = l
+                while j > 0 and srt[j - 1] < b:
+                    srt[j] = srt[j - 1]
+                    j -= 1
+                srt[j] = b
+            cum = 0.0
+            count = 0
+            for j in range(N_LEGS):
+                cum += srt[j]
+                if srt[j] > (cum - pre_k) * (1.0 / (j + 1)):
+                    count += 1
+            jz = max(count - 1, 0)  # z_rod = zc[max(count - 1, 0)]
+            cum = 0.0
+            for j in range(jz + 1):
+                cum += srt[j]
+            z_rod = (cum - pre_k) * (1.0 / (jz + 1))
+            for l in range(N_LEGS):
+                normal[l] = max(a_free[l] - z_rod, 0.0) * kc
+            # friction, implicit in the end-of-step slip; the rod's known half in v_half
+            sf = buf[oF + 4]
+            for l in range(1, N_LEGS):
+                sf += buf[oF + 4 + l]
+            v_half = v - gg * (sf + load_i)
+            if stick:
+                # exact solve with a stick level (numpy_backend._solve_stick): each leg's f(s)
+                # has four nodes, rho(v) is evaluated at the 16 breakpoints v = w - s_j
+                for l in range(N_LEGS):
+                    nl = normal[l]
+                    hn = h * nl
+                    if stateful:
+                        zl = z[l]
+                        e_lo = (-zc - zl) / dt
+                        e_hi = (zc - zl) / dt
+                        if kb * e_hi + muc > mub:
+                            a3 = (mub - s0b * zl) / ke
+                            m3 = mub
+                        else:
+                            a3 = e_hi
+                            m3 = kb * e_hi + muc
+                        if kb * e_lo - muc < -mub:
+                            a2 = (-mub - s0b * zl) / ke
+                            m2 = -mub
+                        else:
+                            a2 = e_lo
+                            m2 = kb * e_lo - muc
+                        a_el = nl * ke / (1.0 + hn * ke)
+                    else:
+                        a2 = 0.0
+                        a3 = 0.0
+                        m2 = -muc
+                        m3 = muc
+                        a_el = 1.0 / h
+                    a4 = max((mub - muc) / kb, a3)
+                    a1 = min((muc - mub) / kb, a2)
+                    o = 10 * l
+                    stk[o] = a1 - hn * mub
+                    stk[o + 1] = a2 + hn * m2
+                    stk[o + 2] = a3 + hn * m3
+                    stk[o + 3] = a4 + hn * mub
+                    stk[o + 4] = -nl * mub
+                    stk[o + 5] = nl * m2
+                    stk[o + 6] = nl * m3
+                    stk[o + 7] = nl * mub
+                    stk[o + 8] = nl * kb / (1.0 + hn * kb)
+                    stk[o + 9] = a_el
+                    for j in range(4):
+                        stk[10 * N_LEGS + 4 * l + j] = w[l] - stk[o + j]
+                b_lo = -np.inf
+                r_lo = 0.0
+                b_hi = np.inf
+                r_hi = 0.0
+                # the two breakpoints around the rod's speed at the start of the step go
+                # first: the new speed is mostly between them, and then the rest is skipped
+                g_lo = -np.inf
+                g_hi = np.inf
+                for jb in range(4 * N_LEGS):
+                    b = stk[10 * N_LEGS + jb]
+                    if b <= v:
+                        if b > g_lo:
+                            g_lo = b
+                    elif b < g_hi:
+                        g_hi = b
+                for jb in range(4 * N_LEGS + 2):
+                    if jb == 0:
+                        b = g_lo
+                    elif jb == 1:
+                        b = g_hi
+                    else:
+                        b = stk[10 * N_LEGS + jb - 2]
+                    if b <= b_lo or b >= b_hi:
+                        # rho increases with v: a breakpoint outside the bracket so far
+                        # cannot narrow it (rho < 0 below b_lo, >= 0 above b_hi), so the
+                        # bracket is the one that evaluating all 16 finds
+                        continue
+                    sf = 0.0
+                    for l in range(N_LEGS):
+                        sf += _stick_f(stk, 10 * l, w[l] - b)
+                    rho = b - v_half - gg * (sf - load_i)
+                    if rho < 0.0:
+                        if b > b_lo:
+                            b_lo = b
+                            r_lo = rho
+                    elif b < b_hi:
+                        b_hi = b
+                        r_hi = rho
+                if b_lo == -np.inf:  # beyond the outermost breakpoints: slope 1
+                    v_new = b_hi - r_hi
+                elif b_hi == np.inf:
+                    v_new = b_lo - r_lo
+                else:
+                    v_new = b_lo - r_lo * ((b_hi - b_lo) / (r_hi - r_lo))
+                for l in range(N_LEGS):
+                    sl_ = w[l] - v_new
+                    fric[l] = _stick_f(stk, 10 * l, sl_)
+                    if stateful:  # implicit Euler, clipped to the yield; released off contact
+                        zt = z[l] + dt * (sl_ - h * fric[l])
+                        z[l] = min(max(zt, -zc), zc) if normal[l] > 0.0 else 0.0
+                    vs_lin[l] = w[l] - h * fric[l] - v_new
+            elif piecewise:
+                # exact saturated solve: rho(v) piecewise linear, increasing
+                for l in range(N_LEGS):
+                    fmax[l] = normal[l] * mub
+                    half[l] = (mub / kb) * (1.0 + (h * kb) * normal[l])
+                    dd = fmax[l] / half[l]
+                    dd *= gg
+                    bp[l] = w[l] - half[l]
+                    bp[N_LEGS + l] = w[l] + half[l]
+                    dsl[l] = dd
+                    dsl[N_LEGS + l] = -dd
+                _sort8(bp, dsl, bs, ds)
+                cum = 0.0
+                for j in range(2 * N_LEGS):
+                    cum += ds[j]
+                    sl[j] = cum + 1.0
+                sfm = fmax[0]
+                for l in range(1, N_LEGS):
+                    sfm += fmax[l]
+                r0 = bs[0] - v_half - gg * (sfm - load_i)
+                rr[0] = r0
+                cum = 0.0
+                for j in range(1, 2 * N_LEGS):
+                    cum += sl[j - 1] * (bs[j] - bs[j - 1])
+                    rr[j] = cum + r0
+                jn = 0
+                for j in range(2 * N_LEGS):
+                    if rr[j] < 0.0:
+                        jn += 1
+                jl = max(jn - 1, 0)
+                s_lo = sl[jl] if jn > 0 else 1.0
+                v_new = bs[jl] - rr[jl] / s_lo
+                for l in range(N_LEGS):
+                    u = (w[l] - v_new) / half[l]
+                    fric[l] = fmax[l] * min(max(u, -1.0), 1.0)
+                    vs_lin[l] = w[l] - h * fric[l] - v_new
+            else:
+                # safeguarded Newton on the law's linearisation (Sherman-Morrison over legs)
+                v_new = v
+                for _ in range(n_newton):
+                    sa = 0.0
+                    sg = 0.0
+                    for l in range(N_LEGS):
+                        _call_eval(law_eval, vs[l], z[l], dt, p_addr, lo_addr)
+                        mu = lo[0]
+                        dmu = lo[1]
+                        c = normal[l] * dmu
+                        den = 1.0 + c * h
+                        alpha[l] = (normal[l] * (mu - dmu * vs[l]) + c * w[l]) / den
+                        gamma[l] = c / den
+                        sa += alpha[l]
+                        sg += gamma[l]
+                    v_new = (v_half + gg * (sa - load_i)) / (1.0 + gg * sg)
+                    for l in range(N_LEGS):
+                        free = w[l] - v_new
+                        fric[l] = alpha[l] - gamma[l] * v_new
+                        s = w[l] - h * fric[l] - v_new
+                        vs_lin[l] = s
+                        vs[l] = min(max(s, min(free, 0.0) - margin), max(free, 0.0) + margin)
+                for l in range(N_LEGS):
+                    _call_eval(law_eval, vs_lin[l], z[l], dt, p_addr, lo_addr)
+                    z[l] = lo[2]
+            # legs take the end-of-step contact forces
+            for l in range(N_LEGS):
+                buf[oF + l] = -normal[l]
+                buf[oF + 4 + l] = -fric[l]
+                vs[l] = vs_lin[l]
+            _add_forces(y_addr, f_addr, w_e, ny)
+            for j in range(N_LEGS * r2):
+                buf[oQ + j] = buf[oY + j]
+            x = x + 0.5 * dt * (v + v_new)
+            v = v_new
+            # outputs of the step
+            out[0] = x
+            out[1] = v
+            fp = 0.0
+            pe = 0.0
+            pde = 0.0
+            for l in range(N_LEGS):
+                out[2 + 2 * l] = buf[oY + 4 * r2 + l]
+                out[3 + 2 * l] = buf[oY + 4 * (r2 + 1) + l]
+                out[10 + l] = buf[oY + 4 * (r2 + 2) + l]
+                out[14 + l] = normal[l]
+                out[18 + l] = fric[l]
+                out[22 + l] = vs_lin[l]
+                fp += fric[l] * vs_lin[l]
+                u0 = vf[v1 + 2 * l]
+                u1 = vf[v1 + 2 * l + 1]
+                for e in range(2):
+                    ee = 2 * l + e
+                    qn = ((u0 * (c00 if e == 0 else c01) + u1 * (c10 if e == 0 else c11))
+                          + a_i * buf[oY + 4 * (r2 + 3 + e) + l])
+                    cur = (qn - chg[ee]) / dt
+                    chg[ee] = qn
+                    out[26 + ee] = qn
+                    out[34 + ee] = cur
+                    pe += (vf[v0 + ee] + vf[v1 + ee]) * cur
+                for j in range(r):
+                    qd = buf[oY + 4 * (r + j) + l]
+                    pde += qd * qd * damping[j]
+            pe *= 0.5
+            out[42] = pe
+            out[43] = load_i * v
+            out[44] = fp
+            out[45] = 0.5 * (pd + pde)
+            pd = pde
+            e_acc = e_acc + pe * dt
+            if rec_every > 0 and k % rec_every == 0:
+                for fi in range(n_rec):
+                    off = rec_off[fi, 0]
+                    if off >= 0:
+                        at = rec_off[fi, 1]
+                        n = rec_off[fi, 2]
+                        base = off + (i * n_records + t_rec) * n
+                        for j in range(n):
+                            rec[base + j] = out[at + j]
+                t_rec += 1
+        # final state and last outputs
+        for l in range(N_LEGS):
+            for j in range(r2):
+                o_legs_f[lo_i + l * r2 + j] = buf[oQ + 4 * j + l]
+            o_slip[i, l] = vs[l]
+            o_forces[i, l, 0] = buf[oF + l]
+            o_forces[i, l, 1] = buf[oF + 4 + l]
+            if not piecewise or stateful:
+                o_fz[i, l] = z[l]
+        for e in range(N_ELECTRODES):
+            o_charge[i, e] = chg[e]
+        o_x[i] = x
+        o_v[i] = v
+        o_pdamp[i] = pd
+        for l in range(N_LEGS):
+            o_tip[i, l, 0] = out[2 + 2 * l]
+            o_tip[i, l, 1] = out[3 + 2 * l]
+            o_leg[0, i, l] = out[10 + l]
+            o_leg[1, i, l] = out[14 + l]
+            o_leg[2, i, l] = out[18 + l]
+        for e in range(N_ELECTRODES):
+            o_cur[i, e] = out[34 + e]
+        for j in range(4):
+            o_pow[j, i] = out[42 + j]
+        energy[i] = e_acc
+
+
+@nb.njit(cache=True)
+def _check(volts, rate, n_rates, load, preload, mass, slope, mu_max, scale, act, legs,
+           n_ramp):
+    m = legs.shape[0]
+    if n_ramp == 0 and (volts.ndim != 3 or (volts.shape[1] != m and volts.shape[1] != 1)
+                        or volts.shape[2] != N_ELECTRODES):
+        raise ValueError("volts must have shape (S + 1, M, 8) for the state's M motors, or "
+                         "(S + 1, 1, 8) shared by all")
+    if rate.shape[0] != m or load.shape[0] != m or preload.shape[0] != m \
+            or mass.shape[0] != m or slope.shape[0] != m or mu_max.shape[0] != m \
+            or scale.shape[0] != m or act.shape[0] != m:
+        raise ValueError("rate and every condition must have one entry per motor")
+    for i in range(m):
+        if rate[i] < 0 or rate[i] >= n_rates:
+            raise IndexError("rate indexes beyond the tables' physics steps")
+
+
+@nb.njit(cache=True)
+def _buf_size(MT, tf, ti):
+    # the kernel's scratch, with room for the law's constants (at most all of tf)
+    MI = MT.view(np.int64)
+    return _scratch_size(MI[1], MI[0], tf.shape[0])
+
+
+@nb.njit(cache=True, inline="always")
+def _unpack(TB):
+    """The modal table, tf and ti out of the tables' one packed array (_Prepared.tb)."""
+    TI = TB.view(np.int64)
+    return TB[TI[0]:TI[0] + TI[1]], TB[TI[2]:TI[2] + TI[3]], TI[TI[4]:TI[4] + TI[5]]
+
+
+# The outputs come in four arrays (fewer arguments to pass; the Python side hands out
+# views): sc (8, M) = rod x, rod v, damping power at the end, energy, then the electrical,
+# mechanical, friction and damping powers; pl (4, M, 4) = tip velocity, normal, friction,
+# slip; qc (2, M, 8) = charge, current; ft (2, M, 4, 2) = forces, tip.
+@nb.njit(cache=True, _nrt=False)
+def _run_serial(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
+                legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
+                o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, bufs,
+                ramp_u0, ramp_dv, n_ramp, vbufs):
+    MT, tf, ti = _unpack(TB)
+    _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs, n_ramp)
+    buf = bufs[0]
+    o_x, o_v, o_pdamp, energy, o_pow = sc[0], sc[1], sc[2], sc[3], sc[4:]
+    o_slip, o_charge, o_cur, o_forces, o_tip = pl[3], qc[0], qc[1], ft[0], ft[1]
+    _motors(0, rod_x.shape[0], MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
+            scale, act, legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
+            o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
+            o_tip, o_cur, pl, o_pow, energy, rec, rec_off, rec_every, buf,
+            ramp_u0, ramp_dv, n_ramp, vbufs[0])
+
+
+@nb.njit(cache=True, parallel=True, _nrt=False)
+def _run_parallel(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
+                  legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
+                  o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, bufs,
+                  ramp_u0, ramp_dv, n_ramp, vbufs, chunk, n_workers, nxt):
+    MT, tf, ti = _unpack(TB)
+    _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs, n_ramp)
+    m = rod_x.shape[0]
+    o_x, o_v, o_pdamp, energy, o_pow = sc[0], sc[1], sc[2], sc[3], sc[4:]
+    o_slip, o_charge, o_cur, o_forces, o_tip = pl[3], qc[0], qc[1], ft[0], ft[1]
+    # each worker takes chunks of motors from the shared counter nxt (the caller's, zero)
+    # until none are left: a thread slowed by other work on its core takes fewer (motors
+    # are independent, so which thread runs a motor does not change its result)
+    nxt_addr = nxt.ctypes.data
+    for t in nb.prange(n_workers):
+        buf = bufs[t]
+        i0 = _fetch_add(nxt_addr, chunk)
+        while i0 < m:
+            _motors(i0, min(i0 + chunk, m), MT, tf, ti, volts, rate, load, preload, mass,
+                    slope, mu_max, scale, act, legs, rod_x, rod_v, fz, slip, charge, forces,
+                    pdamp, o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
+                    o_tip, o_cur, pl, o_pow, energy, rec, rec_off, rec_every, buf,
+                    ramp_u0, ramp_dv, n_ramp, vbufs[t])
+            i0 = _fetch_add(nxt_addr, chunk)
