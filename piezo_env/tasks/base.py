@@ -172,8 +172,9 @@ class Task(ABC):
         return np.minimum(obs, hi, out=obs)
 
     def _bounds_for(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """The bounds (D,) for one motor, or repeated (N, D) for a batch: a flat pass
-        instead of N short rows of D (the same values)."""
+        """The bounds (D,) for a few motors, or repeated (N, D) for a batch: a flat pass
+        instead of N short rows of D (the same values). Below 16 motors the short rows cost
+        less than keeping the copies."""
         if n < 16:
             return self._lo, self._hi
         full = self._full_bounds

@@ -75,10 +75,9 @@ def _modal_table(W, E) -> np.ndarray:
     :func:`_map_legs`: one float64 array, its int64 entries stored bit for bit. Layout:
     [ny, n_in, G, offset of each rate]; then per rate of modal structure: -1, the offset
     of its E, the weights of :func:`_modal_weights`, E (2, ny); per other rate: the number
-    of blocks, the offset of its E, the blocks of
-    :func:`_lane_blocks` (each [T, columns, modes, T x lanes (byte offset of the X row,
-    weight)]; a lane shorter than T is padded with zero terms in front, so its sum is the
-    same), E (2, ny)."""
+    of blocks, the offset of its E, the blocks of :func:`_lane_blocks` (each [T, columns,
+    modes, T x lanes (byte offset of the X row, weight)]; a lane shorter than T is padded
+    with zero terms in front, so its sum is the same), E (2, ny)."""
     n_g, n_in, ny = W.shape
     words: list = [ny, n_in, n_g] + [0] * n_g
     for g in range(n_g):
@@ -135,5 +134,3 @@ def _pack(*arrays) -> np.ndarray:
         out[at:at + a.size] = a.view(np.float64) if a.dtype == np.int64 else a
         at += a.size
     return out
-
-
