@@ -218,6 +218,32 @@ def test_thread_count_and_batch_size_independence():
             np.testing.assert_array_equal(r1.records[name][:, j], one.records[name][:, 0])
 
 
+@pytest.mark.parametrize("m", [16, 37, 200])
+def test_parallel_workers_cover_every_motor_once(monkeypatch, m):
+    """Bit-for-bit: the parallel kernel with 1, 2, 3 and 5 workers (each its own segment of
+    the motors first, then the others'; more workers than threads run one after another)
+    equals the serial kernel, for segments that chunks divide and that they do not."""
+    from piezo_env.physics.backends import numba_backend
+
+    tables, st, volts, cond, rate = _case("slip", m, 40, seed=5)
+    monkeypatch.setattr(numba_backend, "PARALLEL_MIN_WORK", 10**12)
+    monkeypatch.setattr(numba_backend, "PARALLEL_MIN_WORK_IDLE", 10**12)
+    serial = NB.run(tables, st, volts, cond, rate, record_every=4)
+    monkeypatch.setattr(numba_backend, "PARALLEL_MIN_WORK", 0)
+    monkeypatch.setattr(numba_backend, "PARALLEL_MIN_WORK_IDLE", 0)
+    for workers in (1, 2, 3, 5):
+        monkeypatch.setattr(numba_backend, "_n_workers", lambda w=workers: w)
+        monkeypatch.setitem(numba_backend._PARALLEL, "used", False)
+        par = NB.run(tables, st, volts, cond, rate, record_every=4)
+        assert numba_backend._PARALLEL["used"]  # (the parallel kernel ran)
+        for name in serial.records:
+            np.testing.assert_array_equal(par.records[name], serial.records[name],
+                                          err_msg=f"{name}, {workers} workers")
+        for a, b in zip(par.state, serial.state, strict=True):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(par.energy, serial.energy)
+
+
 # --- physics checks on the compiled backend ----------------------------------------------
 
 

@@ -29,8 +29,10 @@ each call allocates only its outputs (and, on numba's threads, one scratch buffe
 thread; serial runs reuse the tables' own). Runs of fewer than
 :data:`PARALLEL_MIN_MOTORS` motors or :data:`PARALLEL_MIN_WORK` motor-steps
 (:data:`PARALLEL_MIN_WORK_IDLE` while the machine's other processes leave a core idle)
-run on the calling thread; larger ones on numba's threads, which take chunks of motors from a shared
-counter (a thread slowed by other work on its core takes fewer). Every kernel is compiled
+run on the calling thread; larger ones on numba's threads: each thread takes chunks of its
+own segment of the motors, then of the others' (a thread slowed by other work on its core
+takes fewer; in a balanced run a motor stays on the same thread, and its state in that
+core's cache, call after call). Every kernel is compiled
 with ``cache=True``: the first use in a fresh environment compiles for some seconds (the
 serial and the parallel kernel ~10 s each), later processes load the machine code from
 ``__pycache__`` (``NUMBA_CACHE_DIR`` moves it). Inputs of another dtype, layout or
@@ -91,7 +93,7 @@ find free cores and N = 1024 env steps already gain about 1.4 x from two threads
 
 
 PARALLEL_CHUNK = 16
-"""Motors a thread takes from the shared counter at a time (fewer on small batches)."""
+"""Motors a thread takes from a segment at a time (fewer on small batches)."""
 
 _PARALLEL_LOCK = threading.Lock()
 # numba's 'workqueue' threading layer aborts the process when two Python threads enter
@@ -109,12 +111,17 @@ def _after_fork_in_child():
 os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
+def _n_workers() -> int:
+    """Workers of a parallel run: one per numba thread (each takes its own segment of the
+    motors first, then helps with the others')."""
+    return nb.get_num_threads()
+
+
 # --- the Python side --------------------------------------------------------------------
 class _Prepared:
     """The tables' arrays as the kernel takes them (one per tables, made once)."""
 
-    __slots__ = ("MT", "tf", "ti", "tb", "n_buf", "piecewise", "r2", "zero_rates", "buf",
-                 "vbufs")
+    __slots__ = ("MT", "tf", "ti", "tb", "n_buf", "piecewise", "r2", "zero_rates", "buf")
 
     def __init__(self, tables: MotorTables):
         self.MT = _modal_table(np.asarray(tables.W, float), np.asarray(tables.E, float))
@@ -134,14 +141,6 @@ class _Prepared:
         self.tb = _pack(self.MT, self.tf, self.ti)  # what the kernel takes: one argument
         self.n_buf = _buf_size(self.MT, self.tf, self.ti)  # the kernel's scratch per thread
         self.buf = np.empty((1, self.n_buf))  # the serial kernel's, reused by every call
-        self.vbufs: dict[int, np.ndarray] = {}
-
-    def vbuf(self, threads: int, n_ramp: int) -> np.ndarray:
-        """The serial kernel's buffer for a ramp's voltages, reused call after call."""
-        v = self.vbufs.get(n_ramp)
-        if v is None:
-            v = self.vbufs[n_ramp] = np.empty((threads, (n_ramp + 1) * N_ELECTRODES))
-        return v
 
 
 _new = tuple.__new__  # (named tuples without their constructors' checks)
@@ -229,18 +228,17 @@ def run(
         _run_serial(pr.tb, volts, rates, load, preload, mass, f.slope, f.mu_max, f.scale,
                     act, legs0, rod_x, rod_v, fz0, slip0, charge0, forces0, pdamp0,
                     legs, fz, sc, pl, qc, ft, rec, rec_off, int(record_every), pr.buf,
-                    u0, dv, n_ramp, pr.vbuf(1, n_ramp))
+                    u0, dv, n_ramp)
     else:
         with _PARALLEL_LOCK:
             _PARALLEL["used"] = True
-            n_workers = nb.get_num_threads()
+            n_workers = _n_workers()
             _run_parallel(pr.tb, volts, rates, load, preload, mass, f.slope, f.mu_max,
                           f.scale, act, legs0, rod_x, rod_v, fz0, slip0, charge0, forces0,
                           pdamp0, legs, fz, sc, pl, qc, ft, rec, rec_off, int(record_every),
                           e((n_workers, pr.n_buf)), u0, dv, n_ramp,
-                          e((n_workers, (n_ramp + 1) * N_ELECTRODES)),
                           max(1, min(PARALLEL_CHUNK, m // (4 * n_workers))), n_workers,
-                          np.zeros(1, np.int64))
+                          np.zeros(n_workers, np.int64))
     # (rows by index, not unpacked; tuple.__new__, not the named tuples' constructors: a
     # few hundred ns each on the single env's path)
     x = sc[0]

@@ -73,7 +73,7 @@ def _scratch_size(n_in, ny, n_p):
     """The kernel's scratch (float64s): X, Y, the per-leg and per-breakpoint arrays, the
     charges, the law's parameters and outputs, the stick solve's nodes, the outputs."""
     return N_LEGS * (n_in + ny) + 12 * N_LEGS + 6 * 2 * N_LEGS + N_ELECTRODES \
-        + (3 + n_p) + 4 + 14 * N_LEGS + N_OUT
+        + (3 + n_p) + 4 + 14 * N_LEGS + N_OUT + 4 * N_ELECTRODES
 
 
 # _motors and the two kernels are compiled without numba's reference counting (_nrt=False):
@@ -87,10 +87,11 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
             legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
             o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
             o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every, buf,
-            ramp_u0, ramp_dv, n_ramp, vbuf):
+            ramp_u0, ramp_dv, n_ramp):
     """Motors i0 <= i < i1 through all steps; writes their final state, last outputs and
     energy. n_ramp > 0: the voltages are the ramp (ramp_u0, ramp_dv) over n_ramp steps
-    (kernel.Ramp; played into vbuf, (n_ramp + 1) x 8, motor by motor) instead of volts.
+    (kernel.Ramp, each step's voltages computed as Ramp.voltages spells them) instead of
+    volts.
 
     tf: the tables' floats [cap (2x2), Newton margin, damping (r), dts (G), contact step
     stiffness (G), transverse step mobility (G), law constants]; ti: the ints [eval
@@ -124,7 +125,7 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
     # run() hands them out as (records, M, ...) views
     n_records = n_steps // rec_every if rec_every > 0 else 0
     shared = ramp or volts.shape[1] == 1  # (S + 1, 1, 8): one drive for every motor
-    vf = vbuf if ramp else volts.reshape(-1)
+    vf = volts.reshape(-1)
     n_v = N_ELECTRODES if ramp else volts.shape[1] * N_ELECTRODES
     legs_f = legs.reshape(-1)
     o_legs_f = o_legs.reshape(-1)
@@ -169,6 +170,12 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
     stk = _take(buf, at, 14 * N_LEGS)
     at += 14 * N_LEGS
     out = _take(buf, at, N_OUT)
+    at += N_OUT
+    # the electrodes' ramp (u0, dv) of this motor, then the voltages at the step's two
+    # boundaries: vv[8 (k & 1):][:8] at boundary k, so the step's start is the last end
+    ru0 = _take(buf, at, N_ELECTRODES)
+    rdu = _take(buf, at + N_ELECTRODES, N_ELECTRODES)
+    vv = _take(buf, at + 2 * N_ELECTRODES, 2 * N_ELECTRODES)
     p_addr = p.ctypes.data
     lo_addr = lo.ctypes.data
     x_addr = buf.ctypes.data + 8 * oX
@@ -195,15 +202,17 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
         load_i = load[i]
         pre_k = preload[i] / kc
         gg = (0.5 * dt) / m_i
-        if ramp:  # the ramp's voltages at the step boundaries, as kernel.Ramp.voltages
+        iv = 0 if shared else i * N_ELECTRODES
+        if ramp:  # the channels' ramps on the electrodes (the copies side by side)
+            for e0 in range(0, N_ELECTRODES, n_ch):
+                for c in range(n_ch):
+                    ru0[e0 + c] = ramp_u0[i, c]
+                    rdu[e0 + c] = ramp_dv[i, c]
             for e in range(N_ELECTRODES):
-                c = e % n_ch
-                u0 = ramp_u0[i, c]
-                du = ramp_dv[i, c]
-                vbuf[e] = u0
-                for j in range(1, n_ramp):
-                    vbuf[j * N_ELECTRODES + e] = u0 + du * (j / n_ramp)
-                vbuf[n_ramp * N_ELECTRODES + e] = u0 + du
+                vv[e] = ru0[e]
+        else:
+            for e in range(N_ELECTRODES):
+                vv[e] = vf[iv + e]
         # the motor's state into the scratch
         lo_i = i * nl2
         for l in range(N_LEGS):
@@ -242,16 +251,26 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
         ke = kb + s0b * dt
         e_acc = 0.0
         t_rec = 0
-        iv = 0 if shared else i * N_ELECTRODES
         for k in range(1, n_steps + 1):
-            v0 = (k - 1) * n_v + iv  # volts[k - 1, motor] at vf[v0:v0 + 8]
-            v1 = k * n_v + iv
+            v1 = N_ELECTRODES * (k & 1)  # the step's voltages: start vv[v0:], end vv[v1:]
+            v0 = N_ELECTRODES - v1
+            if ramp:  # as kernel.Ramp.voltages: u0 + dv (j / n) inside, u0 + dv at the end
+                if k < n_ramp:
+                    fr = k / n_ramp
+                    for e in range(N_ELECTRODES):
+                        vv[v1 + e] = ru0[e] + rdu[e] * fr
+                else:
+                    for e in range(N_ELECTRODES):
+                        vv[v1 + e] = ru0[e] + rdu[e]
+            else:
+                for e in range(N_ELECTRODES):
+                    vv[v1 + e] = vf[k * n_v + iv + e]
             # legs: y = [q, q', V0, V1, F0] @ W (q and F0 are in X already)
             for l in range(N_LEGS):
-                buf[oX + 4 * r2 + l] = vf[v0 + 2 * l] * a_i
-                buf[oX + 4 * (r2 + 1) + l] = vf[v0 + 2 * l + 1] * a_i
-                buf[oX + 4 * (r2 + 2) + l] = vf[v1 + 2 * l] * a_i
-                buf[oX + 4 * (r2 + 3) + l] = vf[v1 + 2 * l + 1] * a_i
+                buf[oX + 4 * r2 + l] = vv[v0 + 2 * l] * a_i
+                buf[oX + 4 * (r2 + 1) + l] = vv[v0 + 2 * l + 1] * a_i
+                buf[oX + 4 * (r2 + 2) + l] = vv[v1 + 2 * l] * a_i
+                buf[oX + 4 * (r2 + 3) + l] = vv[v1 + 2 * l + 1] * a_i
             if n_blocks < 0:  # a map of modal structure
                 _map_modal(y_addr, x_addr, w_blocks, r)
             else:
@@ -349,6 +368,8 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
                         b = g_lo
                     elif jb == 1:
                         b = g_hi
+                    elif b_lo == g_lo and b_hi == g_hi:
+                        break  # no breakpoint lies between the two: the bracket is final
                     else:
                         b = stk[10 * N_LEGS + jb - 2]
                     if b <= b_lo or b >= b_hi:
@@ -466,8 +487,8 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
                 out[18 + l] = fric[l]
                 out[22 + l] = vs_lin[l]
                 fp += fric[l] * vs_lin[l]
-                u0 = vf[v1 + 2 * l]
-                u1 = vf[v1 + 2 * l + 1]
+                u0 = vv[v1 + 2 * l]
+                u1 = vv[v1 + 2 * l + 1]
                 for e in range(2):
                     ee = 2 * l + e
                     qn = ((u0 * (c00 if e == 0 else c01) + u1 * (c10 if e == 0 else c11))
@@ -476,7 +497,7 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
                     chg[ee] = qn
                     out[26 + ee] = qn
                     out[34 + ee] = cur
-                    pe += (vf[v0 + ee] + vf[v1 + ee]) * cur
+                    pe += (vv[v0 + ee] + vv[v1 + ee]) * cur
                 for j in range(r):
                     qd = buf[oY + 4 * (r + j) + l]
                     pde += qd * qd * damping[j]
@@ -563,7 +584,7 @@ def _unpack(TB):
 def _run_serial(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                 legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
                 o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, bufs,
-                ramp_u0, ramp_dv, n_ramp, vbufs):
+                ramp_u0, ramp_dv, n_ramp):
     MT, tf, ti = _unpack(TB)
     _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs, n_ramp)
     buf = bufs[0]
@@ -573,30 +594,37 @@ def _run_serial(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
             scale, act, legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
             o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
             o_tip, o_cur, pl, o_pow, energy, rec, rec_off, rec_every, buf,
-            ramp_u0, ramp_dv, n_ramp, vbufs[0])
+            ramp_u0, ramp_dv, n_ramp)
 
 
 @nb.njit(cache=True, parallel=True, _nrt=False)
 def _run_parallel(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                   legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
                   o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, bufs,
-                  ramp_u0, ramp_dv, n_ramp, vbufs, chunk, n_workers, nxt):
+                  ramp_u0, ramp_dv, n_ramp, chunk, n_workers, nxt):
     MT, tf, ti = _unpack(TB)
     _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs, n_ramp)
     m = rod_x.shape[0]
     o_x, o_v, o_pdamp, energy, o_pow = sc[0], sc[1], sc[2], sc[3], sc[4:]
     o_slip, o_charge, o_cur, o_forces, o_tip = pl[3], qc[0], qc[1], ft[0], ft[1]
-    # each worker takes chunks of motors from the shared counter nxt (the caller's, zero)
-    # until none are left: a thread slowed by other work on its core takes fewer (motors
-    # are independent, so which thread runs a motor does not change its result)
+    # the motors in n_workers segments, one per worker; each worker takes chunks of its
+    # own segment (counter nxt[s], in chunks, the caller's zeros), then of the others'
+    # until none are left: a thread slowed by other work on its core takes fewer, and in
+    # a balanced run every motor stays on the same thread call after call (its state in
+    # that core's cache); motors are independent, so which thread runs a motor does not
+    # change its result
     nxt_addr = nxt.ctypes.data
     for t in nb.prange(n_workers):
         buf = bufs[t]
-        i0 = _fetch_add(nxt_addr, chunk)
-        while i0 < m:
-            _motors(i0, min(i0 + chunk, m), MT, tf, ti, volts, rate, load, preload, mass,
-                    slope, mu_max, scale, act, legs, rod_x, rod_v, fz, slip, charge, forces,
-                    pdamp, o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
-                    o_tip, o_cur, pl, o_pow, energy, rec, rec_off, rec_every, buf,
-                    ramp_u0, ramp_dv, n_ramp, vbufs[t])
-            i0 = _fetch_add(nxt_addr, chunk)
+        for d in range(n_workers):
+            sg = (t + d) % n_workers
+            s0 = (m * sg) // n_workers
+            s1 = (m * (sg + 1)) // n_workers
+            i0 = s0 + chunk * _fetch_add(nxt_addr + 8 * sg, 1)
+            while i0 < s1:
+                _motors(i0, min(i0 + chunk, s1), MT, tf, ti, volts, rate, load, preload,
+                        mass, slope, mu_max, scale, act, legs, rod_x, rod_v, fz, slip,
+                        charge, forces, pdamp, o_legs, o_x, o_v, o_fz, o_slip, o_charge,
+                        o_forces, o_pdamp, o_tip, o_cur, pl, o_pow, energy, rec, rec_off,
+                        rec_every, buf, ramp_u0, ramp_dv, n_ramp)
+                i0 = s0 + chunk * _fetch_add(nxt_addr + 8 * sg, 1)
