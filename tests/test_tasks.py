@@ -188,3 +188,37 @@ def test_observations_clip_to_the_bounds_at_every_batch_size():
     np.testing.assert_array_equal(batch, want.astype(np.float32))
     for j in (0, 7, 39):
         np.testing.assert_array_equal(task.observe(Core(np.array([j])))[0], batch[j])
+
+
+def test_clock_lookup_equals_the_computed_clock():
+    """The speed task's clock (sin, cos of 2 pi f t) from its table is bit for bit
+    np.sin / np.cos of the core's own times: across episodes and autoresets (motors at
+    different step counts), with a time the table does not hold (computed instead), and in
+    waveform mode (no table)."""
+    from piezo_env.tasks import speed
+
+    def computed(core):
+        a = speed._omega(core) * core.t
+        return np.stack([np.sin(a), np.cos(a)], axis=1)
+
+    venv = gym.make_vec("PiezoLegs-v0", num_envs=8, vectorization_mode="vector_entry_point",
+                        episode_duration=0.001)
+    venv.reset(seed=0)
+    core = venv.unwrapped.core
+    venv.action_space.seed(0)
+    for k in range(130):  # 40-step episodes, three autoresets
+        if k == 50:
+            core.reset(np.array([1, 4]))  # two motors start over mid-episode
+        venv.step(venv.action_space.sample())
+        np.testing.assert_array_equal(speed._clock(core), computed(core))
+    assert core.task._clock_rows is not None and len(set(core.steps.tolist())) > 1
+    core.t = core.t + 1e-9  # times off the table: computed
+    np.testing.assert_array_equal(speed._clock(core), computed(core))
+    venv.close()
+
+    env = gym.make("PiezoLegsWaveform-v0")
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    core = env.unwrapped.core
+    np.testing.assert_array_equal(speed._clock(core), computed(core))
+    assert "_clock_rows" not in core.task.__dict__

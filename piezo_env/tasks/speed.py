@@ -28,6 +28,8 @@ OBS_FORCE_RANGE = 1e4
 
 
 _MICRO = const(1e6)
+CLOCK_TABLE_ROWS = 1 << 16
+"""Longest episode (steps + 1) whose clock is looked up in a table (3 floats a row)."""
 _OMEGA: dict[float, np.ndarray] = {}  # clock frequency -> 2 pi f [rad/s]
 
 
@@ -48,12 +50,37 @@ def _displacement(k):
     return k.x_meas * _MICRO
 
 
-def _clock_sin(k):
-    return np.sin(_omega(k) * k.t)
+def _clock(k):
+    """(sin, cos) of 2 pi f t, (N, 2): looked up in the clock table where every motor's
+    time is the table's at its step count, else computed."""
+    w = _omega(k)
+    table = _clock_table(k, w)
+    if table is not None:
+        times, sin_cos = table
+        steps = k.steps
+        if steps.max() < times.shape[0] and (times.take(steps) == k.t).all():
+            return sin_cos.take(steps, axis=0)  # (take: fancy indexing costs 5 x)
+    a = w * k.t
+    return np.stack([np.sin(a), np.cos(a)], axis=1)
 
 
-def _clock_cos(k):
-    return np.cos(_omega(k) * k.t)
+def _clock_table(k, w):
+    """With a fixed control period: the times t after 0 .. episode_steps steps, summed
+    step by step as the core sums them (the same floats), and (sin(w t), cos(w t)) at
+    them, made once per task (None in waveform mode or beyond CLOCK_TABLE_ROWS). The sine
+    and cosine of 1024 times cost ~35 us, the lookup ~8 us."""
+    task = k.task
+    table = task.__dict__.get("_clock_rows")
+    if table is None:
+        n = None if k.episode_steps is None else k.episode_steps + 1
+        if n is None or n > CLOCK_TABLE_ROWS:
+            return None
+        steps = np.full(n, k._period)
+        steps[0] = 0.0
+        t = np.add.accumulate(steps)  # sequential: 0, 0 + dt, (0 + dt) + dt, ...
+        a = w * t
+        table = task._clock_rows = (t, np.stack([np.sin(a), np.cos(a)], axis=1))
+    return table
 
 
 def _tip_axial(k):
@@ -95,8 +122,7 @@ class SpeedTask(Task):
             ObsField("rod_velocity_mm_s", "mm/s", -v, v, _velocity),
             ObsField("rod_displacement_um", "um", -x, x, _displacement),
             prev_action_field(c.action_dim),
-            ObsField("clock_sin", "-", -1.0, 1.0, _clock_sin),
-            ObsField("clock_cos", "-", -1.0, 1.0, _clock_cos),
+            ObsField("clock", "-", -1.0, 1.0, _clock, 2, ("clock_sin", "clock_cos")),
         ]
         if c.observe == "full":
             spec += [
