@@ -8,9 +8,11 @@ per backend, side by side):
   (simulated seconds per wall second); PiezoLegsWaveform-v0 single env (cycles/s);
 * PiezoLegsVectorEnv (``gym.make_vec``) at N = 1, 64, 256, 1024: env-steps/s;
 * peers: Gymnasium Pendulum-v1 single env; gym-electric-motor Cont-SC-PMSM-v0 single env
-  (``pip install gym-electric-motor``; skipped with a message if it is not importable);
-  CartPole-v1 through ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` at
-  N = 256 and N = 1024;
+  (``pip install gym-electric-motor``; skipped with a message if it is not importable),
+  stepped in the same rounds as the PiezoLegs single env; CartPole-v1 through
+  ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` at N = 256 and N = 1024,
+  in the same rounds as the PiezoLegs vector env of that N (and once more beside the
+  physics alone);
 * the physics alone of ``make_vec``'s step at N = 1024: the backend's ``run`` over one
   control period on the env's own tables and state, nothing around it (the ceiling of any
   env layer over the kernel; its ratio to CartPole-v1 is printed too);
@@ -121,11 +123,13 @@ def _vector_stepper(venv):
 
 
 def bench_single(env_id: str, seconds: float, repeats: int, backends=(None,),
-                 **kwargs) -> dict:
+                 peers: dict | None = None, **kwargs) -> dict:
     """{backend: {"steps_per_s", "steps"}} for the single env (backend None: the env's
-    own, for envs without one)."""
+    own, for envs without one). ``peers``: {name: single env} stepped in the same rounds
+    (so that a ratio to them sees the same machine), reported under their names."""
     envs = {b: gym.make(env_id, **kwargs, **({} if b is None else {"backend": b}))
             for b in backends}
+    envs.update(peers or {})
     res = _interleaved({b: _single_stepper(e) for b, e in envs.items()}, seconds, repeats)
     for e in envs.values():
         e.close()
@@ -133,12 +137,14 @@ def bench_single(env_id: str, seconds: float, repeats: int, backends=(None,),
 
 
 def bench_vector(env_id: str, num_envs: int, seconds: float, repeats: int,
-                 backends=(None,), **kwargs) -> dict:
-    """{backend: {"num_envs", "env_steps_per_s", "steps"}} for ``gym.make_vec``."""
+                 backends=(None,), peers: dict | None = None, **kwargs) -> dict:
+    """{backend: {"num_envs", "env_steps_per_s", "steps"}} for ``gym.make_vec``;
+    ``peers``: {name: vector env of num_envs} stepped in the same rounds."""
     venvs = {b: gym.make_vec(env_id, num_envs=num_envs,
                              vectorization_mode="vector_entry_point", **kwargs,
                              **({} if b is None else {"backend": b}))
              for b in backends}
+    venvs.update(peers or {})
     res = _interleaved({b: _vector_stepper(v) for b, v in venvs.items()}, seconds, repeats)
     for v in venvs.values():
         v.close()
@@ -146,7 +152,13 @@ def bench_vector(env_id: str, num_envs: int, seconds: float, repeats: int,
             for b, (r, n) in res.items()}
 
 
-def bench_kernel(num_envs: int, seconds: float, repeats: int, backends) -> dict:
+def _cartpole(num_envs: int):
+    return gym.make_vec("CartPole-v1", num_envs=num_envs,
+                        vectorization_mode="vector_entry_point")
+
+
+def bench_kernel(num_envs: int, seconds: float, repeats: int, backends,
+                 peers: dict | None = None) -> dict:
     """{backend: {"env_steps_per_s", "steps"}}: the physics alone of ``make_vec``'s step,
     the backend's ``run`` over one control period (the env's own tables, state, conditions
     and driver input: the ramps its driver plays for 64 drawn actions, made beforehand)
@@ -174,25 +186,27 @@ def bench_kernel(num_envs: int, seconds: float, repeats: int, backends) -> dict:
 
         steppers[b] = step
         venv.close()
+    for name, v in (peers or {}).items():  # vector envs stepped in the same rounds
+        steppers[name] = _vector_stepper(v)
     res = _interleaved(steppers, seconds, repeats)
     return {b: {"num_envs": num_envs, "env_steps_per_s": r * num_envs, "steps": n}
             for b, (r, n) in res.items()}
 
 
-def bench_gem(seconds: float, repeats: int) -> dict | None:
+def make_gem():
+    """gym-electric-motor's Cont-SC-PMSM-v0 and its version, or (None, None) with a message
+    when the package is not importable."""
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             import gym_electric_motor as gem
+
+            env = gem.make("Cont-SC-PMSM-v0")
     except Exception as e:  # noqa: BLE001  (any import failure means: skip)
         print(f"gym-electric-motor not importable ({type(e).__name__}: {e}); "
               "pip install gym-electric-motor to include it")
-        return None
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        env = gem.make("Cont-SC-PMSM-v0")
-        (rate, n), = _interleaved({"gem": _single_stepper(env)}, seconds, repeats).values()
-    return {"steps_per_s": rate, "steps": n, "version": getattr(gem, "__version__", "?")}
+        return None, None
+    return env, getattr(gem, "__version__", "?")
 
 
 def bench_memory(num_envs: int = 4096, steps: int = 5, backend: str | None = None) -> dict:
@@ -229,8 +243,8 @@ def _backends(spec: str) -> list[str]:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the results here")
-    ap.add_argument("--seconds", type=float, default=2.0, help="time per env and row [s]")
-    ap.add_argument("--repeats", type=int, default=3, help="interleaved rounds per row")
+    ap.add_argument("--seconds", type=float, default=3.0, help="time per env and row [s]")
+    ap.add_argument("--repeats", type=int, default=6, help="interleaved rounds per row")
     ap.add_argument("--backend", default="numpy,numba",
                     help="physics backends, comma-separated (default: numpy,numba)")
     ap.add_argument("--blas-threads", help="BLAS threads (set before numpy loads)")
@@ -248,7 +262,14 @@ def main(argv=None):
             return ""
         return f"{b}/{ref} x{res[b][key] / res[ref][key]:.2f}"
 
-    single = bench_single("PiezoLegs-v0", s, reps, backends)
+    gem_env, gem_version = make_gem()  # stepped in the same rounds as the single env
+    with warnings.catch_warnings():  # (gym-electric-motor warns on every step)
+        warnings.simplefilter("ignore")
+        single = bench_single("PiezoLegs-v0", s, reps, backends,
+                              peers=None if gem_env is None else {"gem": gem_env})
+    gem = single.pop("gem", None)
+    if gem is not None:
+        gem["version"] = gem_version
     for b in backends:
         single[b]["real_time_factor"] = single[b]["steps_per_s"] * PERIOD
         rows.append((f"PiezoLegs-v0 single (gym.make) [{b}]", single[b]["steps_per_s"],
@@ -258,30 +279,33 @@ def main(argv=None):
     for b in backends:
         rows.append((f"PiezoLegsWaveform-v0 single [{b}]", wave[b]["steps_per_s"], "cycles/s",
                      ratio_note(wave, b, "steps_per_s")))
-    vec = {}
-    for n in VECTOR_SIZES:
-        vec[n] = r = bench_vector("PiezoLegs-v0", n, s, reps, backends)
+    vec, cart = {}, {}
+    for n in VECTOR_SIZES:  # CartPole-v1's native vector env in the same rounds (256, 1024)
+        peers = {"cartpole": _cartpole(n)} if n in (256, 1024) else None
+        vec[n] = r = bench_vector("PiezoLegs-v0", n, s, reps, backends, peers=peers)
+        if peers:
+            cart[n] = r.pop("cartpole")
         for b in backends:
             r[b]["real_time_factor_per_env"] = r[b]["env_steps_per_s"] / n * PERIOD
             rows.append((f"PiezoLegsVectorEnv N={n} [{b}]", r[b]["env_steps_per_s"],
                          "env-steps/s", f"x{r[b]['env_steps_per_s'] / single[b]['steps_per_s']:.1f}"
                          f" single  " + ratio_note(r, b, "env_steps_per_s")))
-    kern = bench_kernel(1024, s, reps, backends)
+    kern = bench_kernel(1024, s, reps, backends, peers={"cartpole": _cartpole(1024)})
+    cart_kern = kern.pop("cartpole")
     for b in backends:
         share = vec[1024][b]["env_steps_per_s"] / kern[b]["env_steps_per_s"]
         rows.append((f"physics alone of make_vec N=1024 [{b}]", kern[b]["env_steps_per_s"],
                      "env-steps/s", f"make_vec reaches {share:.2f} of it"))
     pend = bench_single("Pendulum-v1", s, reps)[None]
     rows.append(("Gymnasium Pendulum-v1 single", pend["steps_per_s"], "steps/s", ""))
-    gem = bench_gem(s, reps)
     if gem is not None:
         rows.append(("gym-electric-motor Cont-SC-PMSM-v0 single", gem["steps_per_s"],
-                     "steps/s", ""))
-    cart = {}
+                     "steps/s", "in the single env's rounds"))
     for n in (256, 1024):
-        cart[n] = bench_vector("CartPole-v1", n, s, reps)[None]
         rows.append((f"CartPole-v1 make_vec vector_entry_point N={n}",
-                     cart[n]["env_steps_per_s"], "env-steps/s", ""))
+                     cart[n]["env_steps_per_s"], "env-steps/s", f"in the N={n} rounds"))
+    rows.append(("CartPole-v1 make_vec vector_entry_point N=1024", cart_kern["env_steps_per_s"],
+                 "env-steps/s", "in the physics-alone rounds"))
     mem = {b: bench_memory(backend=b) for b in backends}
 
     blas = os.environ.get("OPENBLAS_NUM_THREADS", "default")
@@ -308,7 +332,7 @@ def main(argv=None):
             / cart[256]["env_steps_per_s"],
             "vector1024_vs_cartpole1024": v1024 / cart[1024]["env_steps_per_s"],
             "physics_alone1024_vs_cartpole1024": kern[b]["env_steps_per_s"]
-            / cart[1024]["env_steps_per_s"],
+            / cart_kern["env_steps_per_s"],
         }
         if b != ref:
             ratios[b][f"single_vs_{ref}"] = sb / single[ref]["steps_per_s"]
@@ -320,6 +344,9 @@ def main(argv=None):
         sb, v1024 = single[b]["steps_per_s"], vec[1024][b]["env_steps_per_s"]
         t = {
             "single >= gem": None if gem is None else sb >= gem["steps_per_s"],
+            "single >= 3 x gem": None if gem is None else sb >= 3 * gem["steps_per_s"],
+            "make_vec N=1024 >= 0.25 x CartPole-v1": ratios[b]["vector1024_vs_cartpole1024"]
+            >= 0.25,
             "vector N=1024 >= 500k env-steps/s": v1024 >= 5e5,
             "vector N=1024 >= 50 x single": v1024 / sb >= 50,
             "memory N=4096 < 200 MB": max(mem[b]["tracemalloc_peak_mb"],
@@ -350,6 +377,7 @@ def main(argv=None):
             "vector": {str(k): v for k, v in vec.items()},
             "pendulum": pend, "gym_electric_motor": gem,
             "cartpole_vector": {str(k): v for k, v in cart.items()},
+            "cartpole_vector1024_physics_rounds": cart_kern,
             "physics_alone_vector1024": kern,
             "memory": mem, "ratios": ratios, "targets": targets,
         }
