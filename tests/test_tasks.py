@@ -193,16 +193,16 @@ def test_observations_clip_to_the_bounds_at_every_batch_size():
 def test_clock_lookup_equals_the_computed_clock():
     """The speed task's clock (sin, cos of 2 pi f t) from its table is bit for bit
     np.sin / np.cos of the core's own times: across episodes and autoresets (motors at
-    different step counts), with a time the table does not hold (computed instead), and in
-    waveform mode (no table)."""
+    different step counts), with a time the table does not hold (computed instead), in
+    waveform mode (no table) and for a single env (computed)."""
     from piezo_env.tasks import speed
 
     def computed(core):
         a = speed._omega(core) * core.t
         return np.stack([np.sin(a), np.cos(a)], axis=1)
 
-    venv = gym.make_vec("PiezoLegs-v0", num_envs=8, vectorization_mode="vector_entry_point",
-                        episode_duration=0.001)
+    venv = gym.make_vec("PiezoLegs-v0", num_envs=speed.CLOCK_TABLE_MIN_ENVS,
+                        vectorization_mode="vector_entry_point", episode_duration=0.001)
     venv.reset(seed=0)
     core = venv.unwrapped.core
     venv.action_space.seed(0)
@@ -216,9 +216,10 @@ def test_clock_lookup_equals_the_computed_clock():
     np.testing.assert_array_equal(speed._clock(core), computed(core))
     venv.close()
 
-    env = gym.make("PiezoLegsWaveform-v0")
-    env.reset(seed=0)
-    env.step(env.action_space.sample())
-    core = env.unwrapped.core
-    np.testing.assert_array_equal(speed._clock(core), computed(core))
-    assert "_clock_rows" not in core.task.__dict__
+    for env_id in ("PiezoLegsWaveform-v0", "PiezoLegs-v0"):  # no table; a single env
+        env = gym.make(env_id)
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+        core = env.unwrapped.core
+        np.testing.assert_array_equal(speed._clock(core), computed(core))
+        assert "_clock_rows" not in core.task.__dict__

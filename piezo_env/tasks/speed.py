@@ -30,6 +30,9 @@ OBS_FORCE_RANGE = 1e4
 _MICRO = const(1e6)
 CLOCK_TABLE_ROWS = 1 << 16
 """Longest episode (steps + 1) whose clock is looked up in a table (3 floats a row)."""
+CLOCK_TABLE_MIN_ENVS = 128
+"""Batches of fewer motors compute their clock: the sine and cosine of a few times cost
+less than the lookup's five array operations."""
 _OMEGA: dict[float, np.ndarray] = {}  # clock frequency -> 2 pi f [rad/s]
 
 
@@ -51,17 +54,19 @@ def _displacement(k):
 
 
 def _clock(k):
-    """(sin, cos) of 2 pi f t, (N, 2): looked up in the clock table where every motor's
-    time is the table's at its step count, else computed."""
+    """(sin, cos) of 2 pi f t, (N, 2): for CLOCK_TABLE_MIN_ENVS motors or more looked up
+    in the clock table where every motor's time is the table's at its step count, else
+    computed."""
     w = _omega(k)
-    table = _clock_table(k, w)
-    if table is not None:
-        times, sin_cos = table
-        steps = k.steps
-        if steps.max() < times.shape[0] and (times.take(steps) == k.t).all():
-            return sin_cos.take(steps, axis=0)  # (take: fancy indexing costs 5 x)
+    if k.num_envs >= CLOCK_TABLE_MIN_ENVS:
+        table = _clock_table(k, w)
+        if table is not None:
+            times, sin_cos = table
+            steps = k.steps
+            if steps.max() < times.shape[0] and (times.take(steps) == k.t).all():
+                return sin_cos.take(steps, axis=0)  # (take: fancy indexing costs 5 x)
     a = w * k.t
-    return np.stack([np.sin(a), np.cos(a)], axis=1)
+    return np.array([np.sin(a), np.cos(a)]).T  # (a transposed view: np.stack costs more)
 
 
 def _clock_table(k, w):

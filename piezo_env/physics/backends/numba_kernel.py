@@ -71,7 +71,8 @@ def _take(buf, at, n):
 @nb.njit(cache=True, inline="always")
 def _scratch_size(n_in, ny, n_p):
     """The kernel's scratch (float64s): X, Y, the per-leg and per-breakpoint arrays, the
-    charges, the law's parameters and outputs, the stick solve's nodes, the outputs."""
+    charges, the law's parameters and outputs, the stick solve's nodes, the outputs, the
+    ramp's start and change per electrode and the voltages at a step's two ends."""
     return N_LEGS * (n_in + ny) + 12 * N_LEGS + 6 * 2 * N_LEGS + N_ELECTRODES \
         + (3 + n_p) + 4 + 14 * N_LEGS + N_OUT + 4 * N_ELECTRODES
 
