@@ -477,17 +477,21 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
             # outputs of the step
             out[0] = x
             out[1] = v
-            fp = 0.0
             pe = 0.0
             pde = 0.0
+            if k == n_steps or (rec_every > 0 and k % rec_every == 0):
+                # the legs' outputs and the friction power: only of the steps handed out
+                fp = 0.0
+                for l in range(N_LEGS):
+                    out[2 + 2 * l] = buf[oY + 4 * r2 + l]
+                    out[3 + 2 * l] = buf[oY + 4 * (r2 + 1) + l]
+                    out[10 + l] = buf[oY + 4 * (r2 + 2) + l]
+                    out[14 + l] = normal[l]
+                    out[18 + l] = fric[l]
+                    out[22 + l] = vs_lin[l]
+                    fp += fric[l] * vs_lin[l]
+                out[44] = fp
             for l in range(N_LEGS):
-                out[2 + 2 * l] = buf[oY + 4 * r2 + l]
-                out[3 + 2 * l] = buf[oY + 4 * (r2 + 1) + l]
-                out[10 + l] = buf[oY + 4 * (r2 + 2) + l]
-                out[14 + l] = normal[l]
-                out[18 + l] = fric[l]
-                out[22 + l] = vs_lin[l]
-                fp += fric[l] * vs_lin[l]
                 u0 = vv[v1 + 2 * l]
                 u1 = vv[v1 + 2 * l + 1]
                 for e in range(2):
@@ -505,7 +509,6 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
             pe *= 0.5
             out[42] = pe
             out[43] = load_i * v
-            out[44] = fp
             out[45] = 0.5 * (pd + pde)
             pd = pde
             e_acc = e_acc + pe * dt
