@@ -189,6 +189,8 @@ def bench_kernel(num_envs: int, seconds: float, repeats: int, backends,
     for name, v in (peers or {}).items():  # vector envs stepped in the same rounds
         steppers[name] = _vector_stepper(v)
     res = _interleaved(steppers, seconds, repeats)
+    for v in (peers or {}).values():
+        v.close()
     return {b: {"num_envs": num_envs, "env_steps_per_s": r * num_envs, "steps": n}
             for b, (r, n) in res.items()}
 
