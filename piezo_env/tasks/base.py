@@ -160,6 +160,12 @@ class Task(ABC):
     def observe(self, core: PiezoLegsCore) -> np.ndarray:
         """Observations of all motors, (N, D) float32, clipped to the bounds."""
         n = core.num_envs
+        if n == 1:  # one motor (the single env): its row filled directly, with fewer views
+            row = np.empty(self._lo.size, np.float32)
+            for read, j, size in self._layout:
+                row[j:j + size] = read(core).reshape(size)
+            np.maximum(row, self._lo, out=row)
+            return np.minimum(row, self._hi, out=row)[None]
         obs = np.empty((n, self._lo.size), np.float32)
         cols = obs.T  # (D, N): a block's rows are the observation's columns
         for read, j, size in self._layout:  # a few blocks, each (N, size) at once
