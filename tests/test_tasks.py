@@ -222,4 +222,4 @@ def test_clock_lookup_equals_the_computed_clock():
         env.step(env.action_space.sample())
         core = env.unwrapped.core
         np.testing.assert_array_equal(speed._clock(core), computed(core))
-        assert "_clock_rows" not in core.task.__dict__
+        assert core.task._clock_rows is None

@@ -75,7 +75,7 @@ def _clock_table(k, w):
     them, made once per task (None in waveform mode or beyond CLOCK_TABLE_ROWS). The sine
     and cosine of 1024 times cost ~35 us, the lookup ~8 us."""
     task = k.task
-    table = task.__dict__.get("_clock_rows")
+    table = task._clock_rows
     if table is None:
         n = None if k.episode_steps is None else k.episode_steps + 1
         if n is None or n > CLOCK_TABLE_ROWS:
@@ -116,6 +116,8 @@ class SpeedTask(Task):
         self.sign = 1.0 if config.direction == "lift" else -1.0
         self._sign = const(self.sign)
         self._travel = const(config.travel)
+        self._clock_rows: tuple[np.ndarray, np.ndarray] | None = None
+        """The clock table (times, (sin, cos) at them), made at its first use."""
         super().__init__(config)
 
     def observation_spec(self) -> tuple[ObsField, ...]:
