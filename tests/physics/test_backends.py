@@ -115,6 +115,22 @@ def test_run_agrees_with_numpy_1024_motors(friction):
            NP.run(tables, st, volts, cond, rate, record_every=1))
 
 
+@pytest.mark.parametrize("n_modes", [1, 5])
+def test_other_mode_counts_agree_with_numpy(n_modes):
+    """The kernel is compiled per number of modes (a constant of its loops): legs reduced
+    to 1 and 5 modes instead of the default 3 run on it with the numpy reference's every
+    output to 1e-10 relative over 2000 steps (stiction, the default law; 7 motors)."""
+    params = CAL.replace(n_modes=n_modes)
+    tables = motor_tables(params, DTS, "stiction")
+    assert tables.r != motor_tables(CAL, DTS, "stiction").r
+    _, _, volts, _, rate = _case("stiction", 7, 2000)
+    cond = tables.conditions(7, load=np.linspace(0.0, 5.0, 7))
+    st = tables.initial_state(7)
+    ra = NB.run(tables, st, volts, cond, rate, record_every=1)
+    _agree(ra, NP.run(tables, st, volts, cond, rate, record_every=1))
+    assert np.ptp(ra.records["rod_x"]) > 0.0
+
+
 def test_single_rate_step_and_recording_subsets():
     """``step`` (rate None) matches numpy's step; ``run`` records a subset of fields every
     k-th step with numpy's shapes; S = 0 returns the state unchanged."""

@@ -121,7 +121,8 @@ def _n_workers() -> int:
 class _Prepared:
     """The tables' arrays as the kernel takes them (one per tables, made once)."""
 
-    __slots__ = ("MT", "tf", "ti", "tb", "n_buf", "piecewise", "r2", "zero_rates", "buf")
+    __slots__ = ("MT", "tf", "ti", "tb", "n_buf", "piecewise", "r2", "zero_rates", "buf",
+                 "rtag")
 
     def __init__(self, tables: MotorTables):
         self.MT = _modal_table(np.asarray(tables.W, float), np.asarray(tables.E, float))
@@ -137,6 +138,11 @@ class _Prepared:
         self.ti = np.array([law_eval, law_band, law.piecewise_linear, NEWTON_ITERATIONS, tables.r,
                             tables.dts.size], np.int64)
         self.r2 = 2 * tables.r
+        # r zeros: the tuple's type carries the number of modes into the kernel, which is
+        # compiled once per r with r as a constant (its loops over modes unrolled)
+        self.rtag = (0,) * tables.r
+        if self.MT.view(np.int64)[:2].tolist() != [self.r2 + 5, self.r2 + 6]:
+            raise ValueError("the leg maps' shapes do not match the tables' r modes")
         self.zero_rates: dict[int, np.ndarray] = {}
         self.tb = _pack(self.MT, self.tf, self.ti)  # what the kernel takes: one argument
         self.n_buf = _buf_size(self.MT, self.tf, self.ti)  # the kernel's scratch per thread
@@ -228,7 +234,7 @@ def run(
         _run_serial(pr.tb, volts, rates, load, preload, mass, f.slope, f.mu_max, f.scale,
                     act, legs0, rod_x, rod_v, fz0, slip0, charge0, forces0, pdamp0,
                     legs, fz, sc, pl, qc, ft, rec, rec_off, int(record_every), pr.buf,
-                    u0, dv, n_ramp)
+                    u0, dv, n_ramp, pr.rtag)
     else:
         with _PARALLEL_LOCK:
             _PARALLEL["used"] = True
@@ -236,7 +242,7 @@ def run(
             _run_parallel(pr.tb, volts, rates, load, preload, mass, f.slope, f.mu_max,
                           f.scale, act, legs0, rod_x, rod_v, fz0, slip0, charge0, forces0,
                           pdamp0, legs, fz, sc, pl, qc, ft, rec, rec_off, int(record_every),
-                          e((n_workers, pr.n_buf)), u0, dv, n_ramp,
+                          e((n_workers, pr.n_buf)), u0, dv, n_ramp, pr.rtag,
                           max(1, min(PARALLEL_CHUNK, m // (4 * n_workers))), n_workers,
                           np.zeros(n_workers, np.int64))
     # (rows by index, not unpacked; tuple.__new__, not the named tuples' constructors: a

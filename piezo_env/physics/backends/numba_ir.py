@@ -261,3 +261,20 @@ def _fetch_add(typingctx, addr, n):
         return builder.atomic_rmw("add", p, args[1], "monotonic")
 
     return sig, codegen
+
+
+@intrinsic
+def _store4(typingctx, addr, a, b, c, d):
+    """The four doubles (a, b, c, d) at addr as one 4-wide store: a vector load of them
+    that follows (a leg map's row) is then forwarded from the store buffer, which four
+    scalar stores cannot be."""
+    sig = types.void(addr, a, b, c, d)
+
+    def codegen(context, builder, signature, args):
+        v = ir.Constant(_VEC4, ir.Undefined)
+        for k in range(4):
+            v = builder.insert_element(v, args[1 + k], ir.Constant(ir.IntType(32), k))
+        builder.store(v, builder.inttoptr(args[0], _VEC4.as_pointer()), align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen

@@ -11,7 +11,15 @@ import numba as nb
 import numpy as np
 
 from ..kernel import N_ELECTRODES, N_LEGS, StepOutputs
-from .numba_ir import _add_forces, _call_band, _call_eval, _fetch_add, _map_legs, _map_modal
+from .numba_ir import (
+    _add_forces,
+    _call_band,
+    _call_eval,
+    _fetch_add,
+    _map_legs,
+    _map_modal,
+    _store4,
+)
 
 _FIELDS = StepOutputs._fields
 _FIELD_INDEX = {k: i for i, k in enumerate(_FIELDS)}
@@ -88,7 +96,7 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
             legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
             o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
             o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every, buf,
-            ramp_u0, ramp_dv, n_ramp):
+            ramp_u0, ramp_dv, n_ramp, rtag):
     """Motors i0 <= i < i1 through all steps; writes their final state, last outputs and
     energy. n_ramp > 0: the voltages are the ramp (ramp_u0, ramp_dv) over n_ramp steps
     (kernel.Ramp, each step's voltages computed as Ramp.voltages spells them) instead of
@@ -96,12 +104,17 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
 
     tf: the tables' floats [cap (2x2), Newton margin, damping (r), dts (G), contact step
     stiffness (G), transverse step mobility (G), law constants]; ti: the ints [eval
-    callback, band callback, piecewise linear, Newton iterations, r, G]."""
+    callback, band callback, piecewise linear, Newton iterations, r, G]; rtag: r zeros,
+    whose type gives the kernel the number of modes r as a constant (compiled once per r).
+
+    The rows of X that a leg map reads as 4-wide vectors (the modes, the voltages, the
+    contact forces) are written as 4-wide vectors too (_store4): a vector load of four
+    scalar stores still in the store buffer waits for them to reach the cache."""
     law_eval = ti[0]
     law_band = ti[1]
     piecewise = ti[2] != 0
     n_newton = ti[3]
-    r = ti[4]
+    r = len(rtag)  # a constant of the compiled kernel: the loops over modes unroll
     n_g = ti[5]
     r2 = 2 * r
     c00 = tf[0]
@@ -114,8 +127,8 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
     law_p = tf[at_steps + 3 * n_g:]
     n_p = law_p.shape[0]
     MI = MT.view(np.int64)
-    ny = MI[0]  # 2r + 5: [q, q', a, y, y', motional charge (2)]
-    n_in = MI[1]  # 2r + 6: [q, q', V0 (2), V1 (2), F0 (2)]
+    ny = r2 + 5  # Y's rows: [q, q', a, y, y', motional charge (2)]
+    n_in = r2 + 6  # X's rows: [q, q', V0 (2), V1 (2), F0 (2)]
     mt_addr = MT.ctypes.data
     ramp = n_ramp > 0
     n_steps = n_ramp if ramp else volts.shape[0] - 1
@@ -216,16 +229,17 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
                 vv[e] = vf[iv + e]
         # the motor's state into the scratch
         lo_i = i * nl2
-        for l in range(N_LEGS):
-            for j in range(r2):
-                buf[oQ + 4 * j + l] = legs_f[lo_i + l * r2 + j]
+        for j in range(r2):
+            _store4(x_addr + 32 * j, legs_f[lo_i + j], legs_f[lo_i + r2 + j],
+                    legs_f[lo_i + 2 * r2 + j], legs_f[lo_i + 3 * r2 + j])
         x = rod_x[i]
         v = rod_v[i]
         for l in range(N_LEGS):
             z[l] = fz[i, l]
             vs[l] = slip[i, l]
-            buf[oF + l] = forces[i, l, 0]
-            buf[oF + 4 + l] = forces[i, l, 1]
+        _store4(f_addr, forces[i, 0, 0], forces[i, 1, 0], forces[i, 2, 0], forces[i, 3, 0])
+        _store4(f_addr + 32, forces[i, 0, 1], forces[i, 1, 1], forces[i, 2, 1],
+                forces[i, 3, 1])
         for e in range(N_ELECTRODES):
             chg[e] = charge[i, e]
         pd = pdamp[i]
@@ -267,11 +281,10 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
                 for e in range(N_ELECTRODES):
                     vv[v1 + e] = vf[k * n_v + iv + e]
             # legs: y = [q, q', V0, V1, F0] @ W (q and F0 are in X already)
-            for l in range(N_LEGS):
-                buf[oX + 4 * r2 + l] = vv[v0 + 2 * l] * a_i
-                buf[oX + 4 * (r2 + 1) + l] = vv[v0 + 2 * l + 1] * a_i
-                buf[oX + 4 * (r2 + 2) + l] = vv[v1 + 2 * l] * a_i
-                buf[oX + 4 * (r2 + 3) + l] = vv[v1 + 2 * l + 1] * a_i
+            for e in range(4):  # rows V0 (2), V1 (2): electrode e of each leg
+                ve = (v0 if e < 2 else v1) + (e & 1)
+                _store4(x_addr + 8 * 4 * (r2 + e), vv[ve] * a_i, vv[ve + 2] * a_i,
+                        vv[ve + 4] * a_i, vv[ve + 6] * a_i)
             if n_blocks < 0:  # a map of modal structure
                 _map_modal(y_addr, x_addr, w_blocks, r)
             else:
@@ -465,9 +478,9 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
                     _call_eval(law_eval, vs_lin[l], z[l], dt, p_addr, lo_addr)
                     z[l] = lo[2]
             # legs take the end-of-step contact forces
+            _store4(f_addr, -normal[0], -normal[1], -normal[2], -normal[3])
+            _store4(f_addr + 32, -fric[0], -fric[1], -fric[2], -fric[3])
             for l in range(N_LEGS):
-                buf[oF + l] = -normal[l]
-                buf[oF + 4 + l] = -fric[l]
                 vs[l] = vs_lin[l]
             _add_forces(y_addr, f_addr, w_e, ny)
             for j in range(N_LEGS * r2):
@@ -523,9 +536,10 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
                             rec[base + j] = out[at + j]
                 t_rec += 1
         # final state and last outputs
-        for l in range(N_LEGS):
-            for j in range(r2):
+        for j in range(r2):
+            for l in range(N_LEGS):
                 o_legs_f[lo_i + l * r2 + j] = buf[oQ + 4 * j + l]
+        for l in range(N_LEGS):
             o_slip[i, l] = vs[l]
             o_forces[i, l, 0] = buf[oF + l]
             o_forces[i, l, 1] = buf[oF + 4 + l]
@@ -588,7 +602,7 @@ def _unpack(TB):
 def _run_serial(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                 legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
                 o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, bufs,
-                ramp_u0, ramp_dv, n_ramp):
+                ramp_u0, ramp_dv, n_ramp, rtag):
     MT, tf, ti = _unpack(TB)
     _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs, n_ramp)
     buf = bufs[0]
@@ -598,14 +612,14 @@ def _run_serial(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
             scale, act, legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
             o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
             o_tip, o_cur, pl, o_pow, energy, rec, rec_off, rec_every, buf,
-            ramp_u0, ramp_dv, n_ramp)
+            ramp_u0, ramp_dv, n_ramp, rtag)
 
 
 @nb.njit(cache=True, parallel=True, _nrt=False)
 def _run_parallel(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
                   legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
                   o_legs, o_fz, sc, pl, qc, ft, rec, rec_off, rec_every, bufs,
-                  ramp_u0, ramp_dv, n_ramp, chunk, n_workers, nxt):
+                  ramp_u0, ramp_dv, n_ramp, rtag, chunk, n_workers, nxt):
     MT, tf, ti = _unpack(TB)
     _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs, n_ramp)
     m = rod_x.shape[0]
@@ -630,5 +644,5 @@ def _run_parallel(TB, volts, rate, load, preload, mass, slope, mu_max, scale, ac
                         mass, slope, mu_max, scale, act, legs, rod_x, rod_v, fz, slip,
                         charge, forces, pdamp, o_legs, o_x, o_v, o_fz, o_slip, o_charge,
                         o_forces, o_pdamp, o_tip, o_cur, pl, o_pow, energy, rec, rec_off,
-                        rec_every, buf, ramp_u0, ramp_dv, n_ramp)
+                        rec_every, buf, ramp_u0, ramp_dv, n_ramp, rtag)
                 i0 = s0 + chunk * _fetch_add(nxt_addr + 8 * sg, 1)
