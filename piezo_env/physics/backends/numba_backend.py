@@ -121,8 +121,8 @@ def _n_workers() -> int:
 class _Prepared:
     """The tables' arrays as the kernel takes them (one per tables, made once)."""
 
-    __slots__ = ("MT", "tf", "ti", "tb", "n_buf", "piecewise", "r2", "zero_rates", "buf",
-                 "rtag")
+    __slots__ = ("MT", "tf", "ti", "tb", "n_buf", "n_row", "piecewise", "r2", "zero_rates",
+                 "buf", "rtag")
 
     def __init__(self, tables: MotorTables):
         self.MT = _modal_table(np.asarray(tables.W, float), np.asarray(tables.E, float))
@@ -146,6 +146,9 @@ class _Prepared:
         self.zero_rates: dict[int, np.ndarray] = {}
         self.tb = _pack(self.MT, self.tf, self.ti)  # what the kernel takes: one argument
         self.n_buf = _buf_size(self.MT, self.tf, self.ti)  # the kernel's scratch per thread
+        # a parallel run's rows of scratch, one per thread: whole cache lines apart (64
+        # bytes, with one to spare), so two threads never write to the same line
+        self.n_row = (self.n_buf + 7) // 8 * 8 + 8
         self.buf = np.empty((1, self.n_buf))  # the serial kernel's, reused by every call
 
 
@@ -242,9 +245,9 @@ def run(
             _run_parallel(pr.tb, volts, rates, load, preload, mass, f.slope, f.mu_max,
                           f.scale, act, legs0, rod_x, rod_v, fz0, slip0, charge0, forces0,
                           pdamp0, legs, fz, sc, pl, qc, ft, rec, rec_off, int(record_every),
-                          e((n_workers, pr.n_buf)), u0, dv, n_ramp, pr.rtag,
+                          e((n_workers, pr.n_row)), u0, dv, n_ramp, pr.rtag,
                           max(1, min(PARALLEL_CHUNK, m // (4 * n_workers))), n_workers,
-                          np.zeros(n_workers, np.int64))
+                          np.zeros(8 * n_workers, np.int64))
     # (rows by index, not unpacked; tuple.__new__, not the named tuples' constructors: a
     # few hundred ns each on the single env's path)
     x = sc[0]

@@ -85,22 +85,44 @@ def _scratch_size(n_in, ny, n_p):
         + (3 + n_p) + 4 + 14 * N_LEGS + N_OUT + 4 * N_ELECTRODES
 
 
+@nb.njit(cache=True, inline="always")
+def _claim(t, d, n_workers, m, chunk, nxt_addr):
+    """Worker t's next chunk (i0, i1, d) of the motors: from segment (t + d) mod
+    n_workers on (its own segment first, d = 0, then the others'); i0 = i1 when none is
+    left. Segment s's counter (chunks handed out) is the int64 at nxt_addr + 64 s (one
+    cache line each: the workers' counters never share a line). nxt_addr = 0: one worker
+    (the serial kernel) takes all m motors at once."""
+    if nxt_addr == 0:
+        if d == 0:
+            return 0, m, 1
+        return 0, 0, 1
+    while d < n_workers:
+        sg = (t + d) % n_workers
+        s0 = (m * sg) // n_workers
+        s1 = (m * (sg + 1)) // n_workers
+        i0 = s0 + chunk * _fetch_add(nxt_addr + 64 * sg, 1)
+        if i0 < s1:
+            return i0, min(i0 + chunk, s1), d
+        d += 1
+    return 0, 0, d
+
+
 # _motors and the two kernels are compiled without numba's reference counting (_nrt=False):
 # with it, every array argument costs an atomic increment and decrement per call. So
 # nothing in them allocates: the scratch comes from ``buf`` (one per thread). The scratch
-# views are made once per call of _motors, not per motor, and the legs' (n, 4) arrays X
+# views are made once per worker, not per motor or chunk, and the legs' (n, 4) arrays X
 # and Y are indexed flat: views made per motor (and 2-D views' strided indexing) cost more
 # than two steps' arithmetic.
 @nb.njit(cache=True, _nrt=False)
-def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max, scale, act,
-            legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
+def _motors(t, n_workers, chunk, nxt_addr, MT, tf, ti, volts, rate, load, preload, mass,
+            slope, mu_max, scale, act, legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
             o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
             o_tip, o_cur, o_leg, o_pow, energy, rec, rec_off, rec_every, buf,
             ramp_u0, ramp_dv, n_ramp, rtag):
-    """Motors i0 <= i < i1 through all steps; writes their final state, last outputs and
-    energy. n_ramp > 0: the voltages are the ramp (ramp_u0, ramp_dv) over n_ramp steps
-    (kernel.Ramp, each step's voltages computed as Ramp.voltages spells them) instead of
-    volts.
+    """Worker t's motors (the chunks it claims, see _claim) through all steps; writes
+    their final state, last outputs and energy. n_ramp > 0: the voltages are the ramp
+    (ramp_u0, ramp_dv) over n_ramp steps (kernel.Ramp, each step's voltages computed as
+    Ramp.voltages spells them) instead of volts.
 
     tf: the tables' floats [cap (2x2), Newton margin, damping (r), dts (G), contact step
     stiffness (G), transverse step mobility (G), law constants]; ti: the ints [eval
@@ -202,365 +224,369 @@ def _motors(i0, i1, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
     mub = 0.0
     muc = -1.0
     s0b = -1.0
-    for i in range(i0, i1):
-        g_rate = rate[i]
-        dt = tf[at_steps + g_rate]
-        kc = tf[at_steps + n_g + g_rate]
-        h = tf[at_steps + 2 * n_g + g_rate]
-        mt_at = MI[3 + g_rate]  # this rate's blocks, then E, in the modal table
-        n_blocks = MI[mt_at]
-        w_blocks = mt_addr + 8 * (mt_at + 2)
-        w_e = mt_addr + 8 * MI[mt_at + 1]
-        a_i = act[i, 0, 0]
-        m_i = mass[i]
-        load_i = load[i]
-        pre_k = preload[i] / kc
-        gg = (0.5 * dt) / m_i
-        iv = 0 if shared else i * N_ELECTRODES
-        if ramp:  # the channels' ramps on the electrodes (the copies side by side)
-            for e0 in range(0, N_ELECTRODES, n_ch):
-                for c in range(n_ch):
-                    ru0[e0 + c] = ramp_u0[i, c]
-                    rdu[e0 + c] = ramp_dv[i, c]
-            for e in range(N_ELECTRODES):
-                vv[e] = ru0[e]
-        else:
-            for e in range(N_ELECTRODES):
-                vv[e] = vf[iv + e]
-        # the motor's state into the scratch
-        lo_i = i * nl2
-        for j in range(r2):
-            _store4(x_addr + 32 * j, legs_f[lo_i + j], legs_f[lo_i + r2 + j],
-                    legs_f[lo_i + 2 * r2 + j], legs_f[lo_i + 3 * r2 + j])
-        x = rod_x[i]
-        v = rod_v[i]
-        for l in range(N_LEGS):
-            z[l] = fz[i, l]
-            vs[l] = slip[i, l]
-        _store4(f_addr, forces[i, 0, 0], forces[i, 1, 0], forces[i, 2, 0], forces[i, 3, 0])
-        _store4(f_addr + 32, forces[i, 0, 1], forces[i, 1, 1], forces[i, 2, 1],
-                forces[i, 3, 1])
-        for e in range(N_ELECTRODES):
-            chg[e] = charge[i, e]
-        pd = pdamp[i]
-        p[0] = slope[i, 0]
-        p[1] = mu_max[i, 0]
-        p[2] = scale[i, 0]
-        if piecewise and not (p[0] == band_key0 and p[1] == band_key1
-                              and p[2] == band_key2):
-            # band: (slope, saturation), then the stick level and the elastic-plastic
-            # stiffness (each left at -1 by laws without one; rigid contacts have none)
-            lo[2] = -1.0
-            lo[3] = -1.0
-            _call_band(law_band, p_addr, lo_addr)
-            kb = lo[0]
-            mub = lo[1]
-            muc = lo[2]
-            s0b = lo[3]
-            band_key0 = p[0]
-            band_key1 = p[1]
-            band_key2 = p[2]
-        stick = muc >= 0.0
-        stateful = stick and s0b >= 0.0
-        zc = muc / s0b if stateful else 0.0
-        ke = kb + s0b * dt
-        e_acc = 0.0
-        t_rec = 0
-        for k in range(1, n_steps + 1):
-            v1 = N_ELECTRODES * (k & 1)  # the step's voltages: start vv[v0:], end vv[v1:]
-            v0 = N_ELECTRODES - v1
-            if ramp:  # as kernel.Ramp.voltages: u0 + dv (j / n) inside, u0 + dv at the end
-                if k < n_ramp:
-                    fr = k / n_ramp
-                    for e in range(N_ELECTRODES):
-                        vv[v1 + e] = ru0[e] + rdu[e] * fr
-                else:
-                    for e in range(N_ELECTRODES):
-                        vv[v1 + e] = ru0[e] + rdu[e]
+    m = rod_x.shape[0]
+    i0, i1, d = _claim(t, 0, n_workers, m, chunk, nxt_addr)
+    while i0 < i1:  # the chunks this worker claims, one after another
+        for i in range(i0, i1):
+            g_rate = rate[i]
+            dt = tf[at_steps + g_rate]
+            kc = tf[at_steps + n_g + g_rate]
+            h = tf[at_steps + 2 * n_g + g_rate]
+            mt_at = MI[3 + g_rate]  # this rate's blocks, then E, in the modal table
+            n_blocks = MI[mt_at]
+            w_blocks = mt_addr + 8 * (mt_at + 2)
+            w_e = mt_addr + 8 * MI[mt_at + 1]
+            a_i = act[i, 0, 0]
+            m_i = mass[i]
+            load_i = load[i]
+            pre_k = preload[i] / kc
+            gg = (0.5 * dt) / m_i
+            iv = 0 if shared else i * N_ELECTRODES
+            if ramp:  # the channels' ramps on the electrodes (the copies side by side)
+                for e0 in range(0, N_ELECTRODES, n_ch):
+                    for c in range(n_ch):
+                        ru0[e0 + c] = ramp_u0[i, c]
+                        rdu[e0 + c] = ramp_dv[i, c]
+                for e in range(N_ELECTRODES):
+                    vv[e] = ru0[e]
             else:
                 for e in range(N_ELECTRODES):
-                    vv[v1 + e] = vf[k * n_v + iv + e]
-            # legs: y = [q, q', V0, V1, F0] @ W (q and F0 are in X already)
-            for e in range(4):  # rows V0 (2), V1 (2): electrode e of each leg
-                ve = (v0 if e < 2 else v1) + (e & 1)
-                _store4(x_addr + 8 * 4 * (r2 + e), vv[ve] * a_i, vv[ve + 2] * a_i,
-                        vv[ve + 4] * a_i, vv[ve + 6] * a_i)
-            if n_blocks < 0:  # a map of modal structure
-                _map_modal(y_addr, x_addr, w_blocks, r)
-            else:
-                _map_legs(y_addr, x_addr, w_blocks, n_blocks)
+                    vv[e] = vf[iv + e]
+            # the motor's state into the scratch
+            lo_i = i * nl2
+            for j in range(r2):
+                _store4(x_addr + 32 * j, legs_f[lo_i + j], legs_f[lo_i + r2 + j],
+                        legs_f[lo_i + 2 * r2 + j], legs_f[lo_i + 3 * r2 + j])
+            x = rod_x[i]
+            v = rod_v[i]
             for l in range(N_LEGS):
-                a_free[l] = buf[oY + 4 * r2 + l]
-                w[l] = buf[oY + 4 * (r2 + 2) + l]
-            # normal load sharing: sorted-prefix rule
-            for l in range(N_LEGS):
-                b = a_free[l]
-                j = l
-                while j > 0 and srt[j - 1] < b:
-                    srt[j] = srt[j - 1]
-                    j -= 1
-                srt[j] = b
-            cum = 0.0
-            count = 0
-            for j in range(N_LEGS):
-                cum += srt[j]
-                if srt[j] > (cum - pre_k) * (1.0 / (j + 1)):
-                    count += 1
-            jz = max(count - 1, 0)  # z_rod = zc[max(count - 1, 0)]
-            cum = 0.0
-            for j in range(jz + 1):
-                cum += srt[j]
-            z_rod = (cum - pre_k) * (1.0 / (jz + 1))
-            for l in range(N_LEGS):
-                normal[l] = max(a_free[l] - z_rod, 0.0) * kc
-            # friction, implicit in the end-of-step slip; the rod's known half in v_half
-            sf = buf[oF + 4]
-            for l in range(1, N_LEGS):
-                sf += buf[oF + 4 + l]
-            v_half = v - gg * (sf + load_i)
-            if stick:
-                # exact solve with a stick level (numpy_backend._solve_stick): each leg's f(s)
-                # has four nodes, rho(v) is evaluated at the 16 breakpoints v = w - s_j
-                for l in range(N_LEGS):
-                    nl = normal[l]
-                    hn = h * nl
-                    if stateful:
-                        zl = z[l]
-                        e_lo = (-zc - zl) / dt
-                        e_hi = (zc - zl) / dt
-                        if kb * e_hi + muc > mub:
-                            a3 = (mub - s0b * zl) / ke
-                            m3 = mub
-                        else:
-                            a3 = e_hi
-                            m3 = kb * e_hi + muc
-                        if kb * e_lo - muc < -mub:
-                            a2 = (-mub - s0b * zl) / ke
-                            m2 = -mub
-                        else:
-                            a2 = e_lo
-                            m2 = kb * e_lo - muc
-                        a_el = nl * ke / (1.0 + hn * ke)
+                z[l] = fz[i, l]
+                vs[l] = slip[i, l]
+            _store4(f_addr, forces[i, 0, 0], forces[i, 1, 0], forces[i, 2, 0], forces[i, 3, 0])
+            _store4(f_addr + 32, forces[i, 0, 1], forces[i, 1, 1], forces[i, 2, 1],
+                    forces[i, 3, 1])
+            for e in range(N_ELECTRODES):
+                chg[e] = charge[i, e]
+            pd = pdamp[i]
+            p[0] = slope[i, 0]
+            p[1] = mu_max[i, 0]
+            p[2] = scale[i, 0]
+            if piecewise and not (p[0] == band_key0 and p[1] == band_key1
+                                  and p[2] == band_key2):
+                # band: (slope, saturation), then the stick level and the elastic-plastic
+                # stiffness (each left at -1 by laws without one; rigid contacts have none)
+                lo[2] = -1.0
+                lo[3] = -1.0
+                _call_band(law_band, p_addr, lo_addr)
+                kb = lo[0]
+                mub = lo[1]
+                muc = lo[2]
+                s0b = lo[3]
+                band_key0 = p[0]
+                band_key1 = p[1]
+                band_key2 = p[2]
+            stick = muc >= 0.0
+            stateful = stick and s0b >= 0.0
+            zc = muc / s0b if stateful else 0.0
+            ke = kb + s0b * dt
+            e_acc = 0.0
+            t_rec = 0
+            for k in range(1, n_steps + 1):
+                v1 = N_ELECTRODES * (k & 1)  # the step's voltages: start vv[v0:], end vv[v1:]
+                v0 = N_ELECTRODES - v1
+                if ramp:  # as kernel.Ramp.voltages: u0 + dv (j / n) inside, u0 + dv at the end
+                    if k < n_ramp:
+                        fr = k / n_ramp
+                        for e in range(N_ELECTRODES):
+                            vv[v1 + e] = ru0[e] + rdu[e] * fr
                     else:
-                        a2 = 0.0
-                        a3 = 0.0
-                        m2 = -muc
-                        m3 = muc
-                        a_el = 1.0 / h
-                    a4 = max((mub - muc) / kb, a3)
-                    a1 = min((muc - mub) / kb, a2)
-                    o = 10 * l
-                    stk[o] = a1 - hn * mub
-                    stk[o + 1] = a2 + hn * m2
-                    stk[o + 2] = a3 + hn * m3
-                    stk[o + 3] = a4 + hn * mub
-                    stk[o + 4] = -nl * mub
-                    stk[o + 5] = nl * m2
-                    stk[o + 6] = nl * m3
-                    stk[o + 7] = nl * mub
-                    stk[o + 8] = nl * kb / (1.0 + hn * kb)
-                    stk[o + 9] = a_el
-                    for j in range(4):
-                        stk[10 * N_LEGS + 4 * l + j] = w[l] - stk[o + j]
-                b_lo = -np.inf
-                r_lo = 0.0
-                b_hi = np.inf
-                r_hi = 0.0
-                # the two breakpoints around the rod's speed at the start of the step go
-                # first: the new speed is mostly between them, and then the rest is skipped
-                g_lo = -np.inf
-                g_hi = np.inf
-                for jb in range(4 * N_LEGS):
-                    b = stk[10 * N_LEGS + jb]
-                    if b <= v:
-                        if b > g_lo:
-                            g_lo = b
-                    elif b < g_hi:
-                        g_hi = b
-                for jb in range(4 * N_LEGS + 2):
-                    if jb == 0:
-                        b = g_lo
-                    elif jb == 1:
-                        b = g_hi
-                    elif b_lo == g_lo and b_hi == g_hi:
-                        break  # no breakpoint lies between the two: the bracket is final
-                    else:
-                        b = stk[10 * N_LEGS + jb - 2]
-                    if b <= b_lo or b >= b_hi:
-                        # rho increases with v: a breakpoint outside the bracket so far
-                        # cannot narrow it (rho < 0 below b_lo, >= 0 above b_hi), so the
-                        # bracket is the one that evaluating all 16 finds
-                        continue
-                    sf = 0.0
-                    for l in range(N_LEGS):
-                        sf += _stick_f(stk, 10 * l, w[l] - b)
-                    rho = b - v_half - gg * (sf - load_i)
-                    if rho < 0.0:
-                        if b > b_lo:
-                            b_lo = b
-                            r_lo = rho
-                    elif b < b_hi:
-                        b_hi = b
-                        r_hi = rho
-                if b_lo == -np.inf:  # beyond the outermost breakpoints: slope 1
-                    v_new = b_hi - r_hi
-                elif b_hi == np.inf:
-                    v_new = b_lo - r_lo
+                        for e in range(N_ELECTRODES):
+                            vv[v1 + e] = ru0[e] + rdu[e]
                 else:
-                    v_new = b_lo - r_lo * ((b_hi - b_lo) / (r_hi - r_lo))
+                    for e in range(N_ELECTRODES):
+                        vv[v1 + e] = vf[k * n_v + iv + e]
+                # legs: y = [q, q', V0, V1, F0] @ W (q and F0 are in X already)
+                for e in range(4):  # rows V0 (2), V1 (2): electrode e of each leg
+                    ve = (v0 if e < 2 else v1) + (e & 1)
+                    _store4(x_addr + 8 * 4 * (r2 + e), vv[ve] * a_i, vv[ve + 2] * a_i,
+                            vv[ve + 4] * a_i, vv[ve + 6] * a_i)
+                if n_blocks < 0:  # a map of modal structure
+                    _map_modal(y_addr, x_addr, w_blocks, r)
+                else:
+                    _map_legs(y_addr, x_addr, w_blocks, n_blocks)
                 for l in range(N_LEGS):
-                    sl_ = w[l] - v_new
-                    fric[l] = _stick_f(stk, 10 * l, sl_)
-                    if stateful:  # implicit Euler, clipped to the yield; released off contact
-                        zt = z[l] + dt * (sl_ - h * fric[l])
-                        z[l] = min(max(zt, -zc), zc) if normal[l] > 0.0 else 0.0
-                    vs_lin[l] = w[l] - h * fric[l] - v_new
-            elif piecewise:
-                # exact saturated solve: rho(v) piecewise linear, increasing
+                    a_free[l] = buf[oY + 4 * r2 + l]
+                    w[l] = buf[oY + 4 * (r2 + 2) + l]
+                # normal load sharing: sorted-prefix rule
                 for l in range(N_LEGS):
-                    fmax[l] = normal[l] * mub
-                    half[l] = (mub / kb) * (1.0 + (h * kb) * normal[l])
-                    dd = fmax[l] / half[l]
-                    dd *= gg
-                    bp[l] = w[l] - half[l]
-                    bp[N_LEGS + l] = w[l] + half[l]
-                    dsl[l] = dd
-                    dsl[N_LEGS + l] = -dd
-                _sort8(bp, dsl, bs, ds)
+                    b = a_free[l]
+                    j = l
+                    while j > 0 and srt[j - 1] < b:
+                        srt[j] = srt[j - 1]
+                        j -= 1
+                    srt[j] = b
                 cum = 0.0
-                for j in range(2 * N_LEGS):
-                    cum += ds[j]
-                    sl[j] = cum + 1.0
-                sfm = fmax[0]
+                count = 0
+                for j in range(N_LEGS):
+                    cum += srt[j]
+                    if srt[j] > (cum - pre_k) * (1.0 / (j + 1)):
+                        count += 1
+                jz = max(count - 1, 0)  # z_rod = zc[max(count - 1, 0)]
+                cum = 0.0
+                for j in range(jz + 1):
+                    cum += srt[j]
+                z_rod = (cum - pre_k) * (1.0 / (jz + 1))
+                for l in range(N_LEGS):
+                    normal[l] = max(a_free[l] - z_rod, 0.0) * kc
+                # friction, implicit in the end-of-step slip; the rod's known half in v_half
+                sf = buf[oF + 4]
                 for l in range(1, N_LEGS):
-                    sfm += fmax[l]
-                r0 = bs[0] - v_half - gg * (sfm - load_i)
-                rr[0] = r0
-                cum = 0.0
-                for j in range(1, 2 * N_LEGS):
-                    cum += sl[j - 1] * (bs[j] - bs[j - 1])
-                    rr[j] = cum + r0
-                jn = 0
-                for j in range(2 * N_LEGS):
-                    if rr[j] < 0.0:
-                        jn += 1
-                jl = max(jn - 1, 0)
-                s_lo = sl[jl] if jn > 0 else 1.0
-                v_new = bs[jl] - rr[jl] / s_lo
-                for l in range(N_LEGS):
-                    u = (w[l] - v_new) / half[l]
-                    fric[l] = fmax[l] * min(max(u, -1.0), 1.0)
-                    vs_lin[l] = w[l] - h * fric[l] - v_new
-            else:
-                # safeguarded Newton on the law's linearisation (Sherman-Morrison over legs)
-                v_new = v
-                for _ in range(n_newton):
-                    sa = 0.0
-                    sg = 0.0
+                    sf += buf[oF + 4 + l]
+                v_half = v - gg * (sf + load_i)
+                if stick:
+                    # exact solve with a stick level (numpy_backend._solve_stick): each leg's f(s)
+                    # has four nodes, rho(v) is evaluated at the 16 breakpoints v = w - s_j
                     for l in range(N_LEGS):
-                        _call_eval(law_eval, vs[l], z[l], dt, p_addr, lo_addr)
-                        mu = lo[0]
-                        dmu = lo[1]
-                        c = normal[l] * dmu
-                        den = 1.0 + c * h
-                        alpha[l] = (normal[l] * (mu - dmu * vs[l]) + c * w[l]) / den
-                        gamma[l] = c / den
-                        sa += alpha[l]
-                        sg += gamma[l]
-                    v_new = (v_half + gg * (sa - load_i)) / (1.0 + gg * sg)
+                        nl = normal[l]
+                        hn = h * nl
+                        if stateful:
+                            zl = z[l]
+                            e_lo = (-zc - zl) / dt
+                            e_hi = (zc - zl) / dt
+                            if kb * e_hi + muc > mub:
+                                a3 = (mub - s0b * zl) / ke
+                                m3 = mub
+                            else:
+                                a3 = e_hi
+                                m3 = kb * e_hi + muc
+                            if kb * e_lo - muc < -mub:
+                                a2 = (-mub - s0b * zl) / ke
+                                m2 = -mub
+                            else:
+                                a2 = e_lo
+                                m2 = kb * e_lo - muc
+                            a_el = nl * ke / (1.0 + hn * ke)
+                        else:
+                            a2 = 0.0
+                            a3 = 0.0
+                            m2 = -muc
+                            m3 = muc
+                            a_el = 1.0 / h
+                        a4 = max((mub - muc) / kb, a3)
+                        a1 = min((muc - mub) / kb, a2)
+                        o = 10 * l
+                        stk[o] = a1 - hn * mub
+                        stk[o + 1] = a2 + hn * m2
+                        stk[o + 2] = a3 + hn * m3
+                        stk[o + 3] = a4 + hn * mub
+                        stk[o + 4] = -nl * mub
+                        stk[o + 5] = nl * m2
+                        stk[o + 6] = nl * m3
+                        stk[o + 7] = nl * mub
+                        stk[o + 8] = nl * kb / (1.0 + hn * kb)
+                        stk[o + 9] = a_el
+                        for j in range(4):
+                            stk[10 * N_LEGS + 4 * l + j] = w[l] - stk[o + j]
+                    b_lo = -np.inf
+                    r_lo = 0.0
+                    b_hi = np.inf
+                    r_hi = 0.0
+                    # the two breakpoints around the rod's speed at the start of the step go
+                    # first: the new speed is mostly between them, and then the rest is skipped
+                    g_lo = -np.inf
+                    g_hi = np.inf
+                    for jb in range(4 * N_LEGS):
+                        b = stk[10 * N_LEGS + jb]
+                        if b <= v:
+                            if b > g_lo:
+                                g_lo = b
+                        elif b < g_hi:
+                            g_hi = b
+                    for jb in range(4 * N_LEGS + 2):
+                        if jb == 0:
+                            b = g_lo
+                        elif jb == 1:
+                            b = g_hi
+                        elif b_lo == g_lo and b_hi == g_hi:
+                            break  # no breakpoint lies between the two: the bracket is final
+                        else:
+                            b = stk[10 * N_LEGS + jb - 2]
+                        if b <= b_lo or b >= b_hi:
+                            # rho increases with v: a breakpoint outside the bracket so far
+                            # cannot narrow it (rho < 0 below b_lo, >= 0 above b_hi), so the
+                            # bracket is the one that evaluating all 16 finds
+                            continue
+                        sf = 0.0
+                        for l in range(N_LEGS):
+                            sf += _stick_f(stk, 10 * l, w[l] - b)
+                        rho = b - v_half - gg * (sf - load_i)
+                        if rho < 0.0:
+                            if b > b_lo:
+                                b_lo = b
+                                r_lo = rho
+                        elif b < b_hi:
+                            b_hi = b
+                            r_hi = rho
+                    if b_lo == -np.inf:  # beyond the outermost breakpoints: slope 1
+                        v_new = b_hi - r_hi
+                    elif b_hi == np.inf:
+                        v_new = b_lo - r_lo
+                    else:
+                        v_new = b_lo - r_lo * ((b_hi - b_lo) / (r_hi - r_lo))
                     for l in range(N_LEGS):
-                        free = w[l] - v_new
-                        fric[l] = alpha[l] - gamma[l] * v_new
-                        s = w[l] - h * fric[l] - v_new
-                        vs_lin[l] = s
-                        vs[l] = min(max(s, min(free, 0.0) - margin), max(free, 0.0) + margin)
+                        sl_ = w[l] - v_new
+                        fric[l] = _stick_f(stk, 10 * l, sl_)
+                        if stateful:  # implicit Euler, clipped to the yield; released off contact
+                            zt = z[l] + dt * (sl_ - h * fric[l])
+                            z[l] = min(max(zt, -zc), zc) if normal[l] > 0.0 else 0.0
+                        vs_lin[l] = w[l] - h * fric[l] - v_new
+                elif piecewise:
+                    # exact saturated solve: rho(v) piecewise linear, increasing
+                    for l in range(N_LEGS):
+                        fmax[l] = normal[l] * mub
+                        half[l] = (mub / kb) * (1.0 + (h * kb) * normal[l])
+                        dd = fmax[l] / half[l]
+                        dd *= gg
+                        bp[l] = w[l] - half[l]
+                        bp[N_LEGS + l] = w[l] + half[l]
+                        dsl[l] = dd
+                        dsl[N_LEGS + l] = -dd
+                    _sort8(bp, dsl, bs, ds)
+                    cum = 0.0
+                    for j in range(2 * N_LEGS):
+                        cum += ds[j]
+                        sl[j] = cum + 1.0
+                    sfm = fmax[0]
+                    for l in range(1, N_LEGS):
+                        sfm += fmax[l]
+                    r0 = bs[0] - v_half - gg * (sfm - load_i)
+                    rr[0] = r0
+                    cum = 0.0
+                    for j in range(1, 2 * N_LEGS):
+                        cum += sl[j - 1] * (bs[j] - bs[j - 1])
+                        rr[j] = cum + r0
+                    jn = 0
+                    for j in range(2 * N_LEGS):
+                        if rr[j] < 0.0:
+                            jn += 1
+                    jl = max(jn - 1, 0)
+                    s_lo = sl[jl] if jn > 0 else 1.0
+                    v_new = bs[jl] - rr[jl] / s_lo
+                    for l in range(N_LEGS):
+                        u = (w[l] - v_new) / half[l]
+                        fric[l] = fmax[l] * min(max(u, -1.0), 1.0)
+                        vs_lin[l] = w[l] - h * fric[l] - v_new
+                else:
+                    # safeguarded Newton on the law's linearisation (Sherman-Morrison over legs)
+                    v_new = v
+                    for _ in range(n_newton):
+                        sa = 0.0
+                        sg = 0.0
+                        for l in range(N_LEGS):
+                            _call_eval(law_eval, vs[l], z[l], dt, p_addr, lo_addr)
+                            mu = lo[0]
+                            dmu = lo[1]
+                            c = normal[l] * dmu
+                            den = 1.0 + c * h
+                            alpha[l] = (normal[l] * (mu - dmu * vs[l]) + c * w[l]) / den
+                            gamma[l] = c / den
+                            sa += alpha[l]
+                            sg += gamma[l]
+                        v_new = (v_half + gg * (sa - load_i)) / (1.0 + gg * sg)
+                        for l in range(N_LEGS):
+                            free = w[l] - v_new
+                            fric[l] = alpha[l] - gamma[l] * v_new
+                            s = w[l] - h * fric[l] - v_new
+                            vs_lin[l] = s
+                            vs[l] = min(max(s, min(free, 0.0) - margin), max(free, 0.0) + margin)
+                    for l in range(N_LEGS):
+                        _call_eval(law_eval, vs_lin[l], z[l], dt, p_addr, lo_addr)
+                        z[l] = lo[2]
+                # legs take the end-of-step contact forces
+                _store4(f_addr, -normal[0], -normal[1], -normal[2], -normal[3])
+                _store4(f_addr + 32, -fric[0], -fric[1], -fric[2], -fric[3])
                 for l in range(N_LEGS):
-                    _call_eval(law_eval, vs_lin[l], z[l], dt, p_addr, lo_addr)
-                    z[l] = lo[2]
-            # legs take the end-of-step contact forces
-            _store4(f_addr, -normal[0], -normal[1], -normal[2], -normal[3])
-            _store4(f_addr + 32, -fric[0], -fric[1], -fric[2], -fric[3])
-            for l in range(N_LEGS):
-                vs[l] = vs_lin[l]
-            _add_forces(y_addr, f_addr, w_e, ny)
-            for j in range(N_LEGS * r2):
-                buf[oQ + j] = buf[oY + j]
-            x = x + 0.5 * dt * (v + v_new)
-            v = v_new
-            # outputs of the step
-            out[0] = x
-            out[1] = v
-            pe = 0.0
-            pde = 0.0
-            if k == n_steps or (rec_every > 0 and k % rec_every == 0):
-                # the legs' outputs and the friction power: only of the steps handed out
-                fp = 0.0
+                    vs[l] = vs_lin[l]
+                _add_forces(y_addr, f_addr, w_e, ny)
+                for j in range(N_LEGS * r2):
+                    buf[oQ + j] = buf[oY + j]
+                x = x + 0.5 * dt * (v + v_new)
+                v = v_new
+                # outputs of the step
+                out[0] = x
+                out[1] = v
+                pe = 0.0
+                pde = 0.0
+                if k == n_steps or (rec_every > 0 and k % rec_every == 0):
+                    # the legs' outputs and the friction power: only of the steps handed out
+                    fp = 0.0
+                    for l in range(N_LEGS):
+                        out[2 + 2 * l] = buf[oY + 4 * r2 + l]
+                        out[3 + 2 * l] = buf[oY + 4 * (r2 + 1) + l]
+                        out[10 + l] = buf[oY + 4 * (r2 + 2) + l]
+                        out[14 + l] = normal[l]
+                        out[18 + l] = fric[l]
+                        out[22 + l] = vs_lin[l]
+                        fp += fric[l] * vs_lin[l]
+                    out[44] = fp
                 for l in range(N_LEGS):
-                    out[2 + 2 * l] = buf[oY + 4 * r2 + l]
-                    out[3 + 2 * l] = buf[oY + 4 * (r2 + 1) + l]
-                    out[10 + l] = buf[oY + 4 * (r2 + 2) + l]
-                    out[14 + l] = normal[l]
-                    out[18 + l] = fric[l]
-                    out[22 + l] = vs_lin[l]
-                    fp += fric[l] * vs_lin[l]
-                out[44] = fp
+                    u0 = vv[v1 + 2 * l]
+                    u1 = vv[v1 + 2 * l + 1]
+                    for e in range(2):
+                        ee = 2 * l + e
+                        qn = ((u0 * (c00 if e == 0 else c01) + u1 * (c10 if e == 0 else c11))
+                              + a_i * buf[oY + 4 * (r2 + 3 + e) + l])
+                        cur = (qn - chg[ee]) / dt
+                        chg[ee] = qn
+                        out[26 + ee] = qn
+                        out[34 + ee] = cur
+                        pe += (vv[v0 + ee] + vv[v1 + ee]) * cur
+                    for j in range(r):
+                        qd = buf[oY + 4 * (r + j) + l]
+                        pde += qd * qd * damping[j]
+                pe *= 0.5
+                out[42] = pe
+                out[43] = load_i * v
+                out[45] = 0.5 * (pd + pde)
+                pd = pde
+                e_acc = e_acc + pe * dt
+                if rec_every > 0 and k % rec_every == 0:
+                    for fi in range(n_rec):
+                        off = rec_off[fi, 0]
+                        if off >= 0:
+                            at = rec_off[fi, 1]
+                            n = rec_off[fi, 2]
+                            base = off + (i * n_records + t_rec) * n
+                            for j in range(n):
+                                rec[base + j] = out[at + j]
+                    t_rec += 1
+            # final state and last outputs
+            for j in range(r2):
+                for l in range(N_LEGS):
+                    o_legs_f[lo_i + l * r2 + j] = buf[oQ + 4 * j + l]
             for l in range(N_LEGS):
-                u0 = vv[v1 + 2 * l]
-                u1 = vv[v1 + 2 * l + 1]
-                for e in range(2):
-                    ee = 2 * l + e
-                    qn = ((u0 * (c00 if e == 0 else c01) + u1 * (c10 if e == 0 else c11))
-                          + a_i * buf[oY + 4 * (r2 + 3 + e) + l])
-                    cur = (qn - chg[ee]) / dt
-                    chg[ee] = qn
-                    out[26 + ee] = qn
-                    out[34 + ee] = cur
-                    pe += (vv[v0 + ee] + vv[v1 + ee]) * cur
-                for j in range(r):
-                    qd = buf[oY + 4 * (r + j) + l]
-                    pde += qd * qd * damping[j]
-            pe *= 0.5
-            out[42] = pe
-            out[43] = load_i * v
-            out[45] = 0.5 * (pd + pde)
-            pd = pde
-            e_acc = e_acc + pe * dt
-            if rec_every > 0 and k % rec_every == 0:
-                for fi in range(n_rec):
-                    off = rec_off[fi, 0]
-                    if off >= 0:
-                        at = rec_off[fi, 1]
-                        n = rec_off[fi, 2]
-                        base = off + (i * n_records + t_rec) * n
-                        for j in range(n):
-                            rec[base + j] = out[at + j]
-                t_rec += 1
-        # final state and last outputs
-        for j in range(r2):
+                o_slip[i, l] = vs[l]
+                o_forces[i, l, 0] = buf[oF + l]
+                o_forces[i, l, 1] = buf[oF + 4 + l]
+                if not piecewise or stateful:
+                    o_fz[i, l] = z[l]
+            for e in range(N_ELECTRODES):
+                o_charge[i, e] = chg[e]
+            o_x[i] = x
+            o_v[i] = v
+            o_pdamp[i] = pd
             for l in range(N_LEGS):
-                o_legs_f[lo_i + l * r2 + j] = buf[oQ + 4 * j + l]
-        for l in range(N_LEGS):
-            o_slip[i, l] = vs[l]
-            o_forces[i, l, 0] = buf[oF + l]
-            o_forces[i, l, 1] = buf[oF + 4 + l]
-            if not piecewise or stateful:
-                o_fz[i, l] = z[l]
-        for e in range(N_ELECTRODES):
-            o_charge[i, e] = chg[e]
-        o_x[i] = x
-        o_v[i] = v
-        o_pdamp[i] = pd
-        for l in range(N_LEGS):
-            o_tip[i, l, 0] = out[2 + 2 * l]
-            o_tip[i, l, 1] = out[3 + 2 * l]
-            o_leg[0, i, l] = out[10 + l]
-            o_leg[1, i, l] = out[14 + l]
-            o_leg[2, i, l] = out[18 + l]
-        for e in range(N_ELECTRODES):
-            o_cur[i, e] = out[34 + e]
-        for j in range(4):
-            o_pow[j, i] = out[42 + j]
-        energy[i] = e_acc
+                o_tip[i, l, 0] = out[2 + 2 * l]
+                o_tip[i, l, 1] = out[3 + 2 * l]
+                o_leg[0, i, l] = out[10 + l]
+                o_leg[1, i, l] = out[14 + l]
+                o_leg[2, i, l] = out[18 + l]
+            for e in range(N_ELECTRODES):
+                o_cur[i, e] = out[34 + e]
+            for j in range(4):
+                o_pow[j, i] = out[42 + j]
+            energy[i] = e_acc
+        i0, i1, d = _claim(t, d, n_workers, m, chunk, nxt_addr)
 
 
 @nb.njit(cache=True)
@@ -608,7 +634,7 @@ def _run_serial(TB, volts, rate, load, preload, mass, slope, mu_max, scale, act,
     buf = bufs[0]
     o_x, o_v, o_pdamp, energy, o_pow = sc[0], sc[1], sc[2], sc[3], sc[4:]
     o_slip, o_charge, o_cur, o_forces, o_tip = pl[3], qc[0], qc[1], ft[0], ft[1]
-    _motors(0, rod_x.shape[0], MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
+    _motors(0, 1, 0, 0, MT, tf, ti, volts, rate, load, preload, mass, slope, mu_max,
             scale, act, legs, rod_x, rod_v, fz, slip, charge, forces, pdamp,
             o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
             o_tip, o_cur, pl, o_pow, energy, rec, rec_off, rec_every, buf,
@@ -622,27 +648,18 @@ def _run_parallel(TB, volts, rate, load, preload, mass, slope, mu_max, scale, ac
                   ramp_u0, ramp_dv, n_ramp, rtag, chunk, n_workers, nxt):
     MT, tf, ti = _unpack(TB)
     _check(volts, rate, ti[5], load, preload, mass, slope, mu_max, scale, act, legs, n_ramp)
-    m = rod_x.shape[0]
     o_x, o_v, o_pdamp, energy, o_pow = sc[0], sc[1], sc[2], sc[3], sc[4:]
     o_slip, o_charge, o_cur, o_forces, o_tip = pl[3], qc[0], qc[1], ft[0], ft[1]
     # the motors in n_workers segments, one per worker; each worker takes chunks of its
-    # own segment (counter nxt[s], in chunks, the caller's zeros), then of the others'
-    # until none are left: a thread slowed by other work on its core takes fewer, and in
-    # a balanced run every motor stays on the same thread call after call (its state in
-    # that core's cache); motors are independent, so which thread runs a motor does not
-    # change its result
+    # own segment (counter nxt[8 s], in chunks, the caller's zeros), then of the others'
+    # until none are left (_claim): a thread slowed by other work on its core takes fewer,
+    # and in a balanced run every motor stays on the same thread call after call (its
+    # state in that core's cache); motors are independent, so which thread runs a motor
+    # does not change its result
     nxt_addr = nxt.ctypes.data
     for t in nb.prange(n_workers):
-        buf = bufs[t]
-        for d in range(n_workers):
-            sg = (t + d) % n_workers
-            s0 = (m * sg) // n_workers
-            s1 = (m * (sg + 1)) // n_workers
-            i0 = s0 + chunk * _fetch_add(nxt_addr + 8 * sg, 1)
-            while i0 < s1:
-                _motors(i0, min(i0 + chunk, s1), MT, tf, ti, volts, rate, load, preload,
-                        mass, slope, mu_max, scale, act, legs, rod_x, rod_v, fz, slip,
-                        charge, forces, pdamp, o_legs, o_x, o_v, o_fz, o_slip, o_charge,
-                        o_forces, o_pdamp, o_tip, o_cur, pl, o_pow, energy, rec, rec_off,
-                        rec_every, buf, ramp_u0, ramp_dv, n_ramp, rtag)
-                i0 = s0 + chunk * _fetch_add(nxt_addr + 8 * sg, 1)
+        _motors(t, n_workers, chunk, nxt_addr, MT, tf, ti, volts, rate, load, preload,
+                mass, slope, mu_max, scale, act, legs, rod_x, rod_v, fz, slip, charge,
+                forces, pdamp, o_legs, o_x, o_v, o_fz, o_slip, o_charge, o_forces, o_pdamp,
+                o_tip, o_cur, pl, o_pow, energy, rec, rec_off, rec_every, bufs[t],
+                ramp_u0, ramp_dv, n_ramp, rtag)
