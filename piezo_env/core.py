@@ -112,9 +112,7 @@ class PiezoLegsCore:
         self._period = const(c.control_period)
         """The control period [s] as a 0-d float64 array."""
         self._plain_sensor = self.encoder is None and c.position_noise == 0.0
-        """The position reading is the rod position (plus zero noise)."""
-        self._zero_noise = np.zeros(n)
-        self._zero_noise.flags.writeable = False
+        """The position reading is the rod position (no noise, no encoder)."""
 
     # --- construction and pickling ---
     def _build_model(self):
@@ -343,10 +341,16 @@ class PiezoLegsCore:
         self.t = self.t + dur
         self.steps = self.steps + _ONE
         x = st.rod_x
-        x_meas = x + self._zero_noise if self._plain_sensor else self._measure(x)
-        self.v_meas = (x_meas - self.x_meas) / dur
-        self.x_meas = x_meas
-        rec = _new(StepRecord, (duration, (x - x0) / dur, energy, clipped, freq))
+        speed = (x - x0) / dur
+        if self._plain_sensor:
+            # the reading is the rod position itself, so the measured velocity is the rod's
+            # mean speed (the last reading is x0: the same floats)
+            self.x_meas, self.v_meas = x, speed
+        else:
+            x_meas = self._measure(x)
+            self.v_meas = (x_meas - self.x_meas) / dur
+            self.x_meas = x_meas
+        rec = _new(StepRecord, (duration, speed, energy, clipped, freq))
         task = self.task
         task.on_step(self, rec)
         reward, reward_info = task.reward(self, rec)

@@ -79,6 +79,9 @@ class PiezoLegsVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._shape = (self.num_envs, self.config.action_dim)
         self._prev_done = np.zeros(self.num_envs, dtype=bool)
+        self._every = np.ones(self.num_envs, dtype=bool)
+        self._every.flags.writeable = False  # the mask of an entry every sub-env has
+        self._masks: dict[tuple, dict] = {}  # info keys -> {"_key": self._every}
 
     @property
     def core(self) -> PiezoLegsCore:
@@ -102,12 +105,7 @@ class PiezoLegsVectorEnv(VectorEnv):
         self.frame_due = self._clock.due(0.0)
         if self.render_mode == "human":
             self.render()
-        every = np.ones(self.num_envs, dtype=bool)
-        out: dict[str, Any] = {}
-        for k, v in info.items():
-            out[k] = v
-            out["_" + k] = every
-        return core.observe(), out
+        return core.observe(), self._with_masks(info)
 
     def step(self, actions):
         if self._needs_reset:
@@ -140,10 +138,7 @@ class PiezoLegsVectorEnv(VectorEnv):
                     out[k] = col
                     out["_" + k] = done.copy()
         else:
-            every = np.ones(self.num_envs, dtype=bool)
-            for k, v in info.items():
-                out[k] = v
-                out["_" + k] = every
+            out = self._with_masks(info)
         self._prev_done = terminated | truncated
         if done[0]:
             self._clock.reset()
@@ -151,6 +146,16 @@ class PiezoLegsVectorEnv(VectorEnv):
         if self.render_mode == "human" and self.frame_due:
             self.render()
         return obs, reward, terminated, truncated, out
+
+    def _with_masks(self, info: dict) -> dict[str, Any]:
+        """info with the mask ``_key`` of every entry: all sub-envs (one read-only array)."""
+        keys = tuple(info)
+        masks = self._masks.get(keys)
+        if masks is None:
+            masks = self._masks[keys] = dict.fromkeys(["_" + k for k in keys], self._every)
+        out = dict(info)
+        out.update(masks)
+        return out
 
     def render(self):
         """rgb_array: a tuple of ``num_envs`` frames; human: shows sub-env 0 in the window

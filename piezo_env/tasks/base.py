@@ -171,8 +171,10 @@ class Task(ABC):
         for read, j, size in self._layout:  # a few blocks, each (N, size) at once
             if size == 1:
                 cols[j] = read(core)
-            else:
-                cols[j:j + size] = read(core).T
+            else:  # column by column: numpy casts a (N, size) block in N runs of size
+                block = read(core)
+                for c in range(size):
+                    cols[j + c] = block[:, c]
         lo, hi = self._bounds_for(n)
         np.maximum(obs, lo, out=obs)  # np.clip to the bounds, with less overhead
         return np.minimum(obs, hi, out=obs)

@@ -114,7 +114,9 @@ class SpeedTask(Task):
 
     def __init__(self, config):
         self.sign = 1.0 if config.direction == "lift" else -1.0
-        self._sign = const(self.sign)
+        self._sign_milli = const(self.sign * 1e3)
+        """m/s -> mm/s along the task direction (sign x 1e3: the same floats as sign x v x 1e3,
+        one operation fewer)."""
         self._travel = const(config.travel)
         self._clock_rows: tuple[np.ndarray, np.ndarray] | None = None
         """The clock table (times, (sin, cos) at them), made at its first use."""
@@ -147,7 +149,7 @@ class SpeedTask(Task):
         return tuple(spec)
 
     def reward(self, core, rec) -> tuple[np.ndarray, dict]:
-        r_speed = self._sign * rec.rod_speed * _MILLI
+        r_speed = rec.rod_speed * self._sign_milli
         r_energy, r_clip = self.driver_penalties(rec)
         return r_speed + r_energy + r_clip, {"reward_speed": r_speed,
                                               "reward_energy": r_energy,
