@@ -103,26 +103,31 @@ if _nb is not None:
                 out[i, ch] = offset + amplitude * _clip01(unit)
 
     @_nb.njit(cache=True)
-    def _ramp_step(a, u0, vmin, half, max_dv, dv, u1, clipped):  # pragma: no cover
-        m, c = a.shape
+    def _ramp_step(a, u0, vmin, half, max_dv, dv, u1, err, clipped):  # pragma: no cover
+        # one flat pass over every motor and channel (C order: the loop vectorises), then
+        # each row's sum of the volts cut off
+        af, uf, dvf, u1f, ef = a.reshape(-1), u0.reshape(-1), dv.reshape(-1), \
+            u1.reshape(-1), err.reshape(-1)
         lo = -max_dv
-        e = np.empty(8)
-        for i in range(m):
-            for j in range(c):
-                d = (vmin + (a[i, j] + 1.0) * half) - u0[i, j]
-                x = d  # np.minimum(np.maximum(d, -max_dv), max_dv); a NaN passes through
-                if x < lo:
-                    x = lo
-                if x > max_dv:
-                    x = max_dv
-                dv[i, j] = x
-                u1[i, j] = u0[i, j] + x
-                e[j] = abs(d - x)
-            # np.add.reduce over the row, in numpy's order: four terms one after the
-            # other, eight as pairs of pairs
-            if c == 8:
+        for k in range(af.shape[0]):
+            d = (vmin + (af[k] + 1.0) * half) - uf[k]
+            x = d  # np.minimum(np.maximum(d, -max_dv), max_dv); a NaN passes through
+            if x < lo:
+                x = lo
+            if x > max_dv:
+                x = max_dv
+            dvf[k] = x
+            u1f[k] = uf[k] + x
+            ef[k] = abs(d - x)
+        # np.add.reduce over the row, in numpy's order: four terms one after the other,
+        # eight as pairs of pairs
+        if a.shape[1] == 8:
+            for i in range(a.shape[0]):
+                e = err[i]
                 clipped[i] = ((e[0] + e[1]) + (e[2] + e[3])) + ((e[4] + e[5]) + (e[6] + e[7]))
-            else:
+        else:
+            for i in range(a.shape[0]):
+                e = err[i]
                 clipped[i] = ((e[0] + e[1]) + e[2]) + e[3]
 else:  # pragma: no cover
     _rate_limit_rows = _trapezoid_channels = _table_channels = _delta_channels = None
@@ -185,7 +190,7 @@ def ramp_step(a: np.ndarray, u0: np.ndarray, vmin: float, half: float, max_dv: f
         return None
     e = np.empty
     dv, u1, clipped = e(a.shape), e(a.shape), e(a.shape[0])
-    _ramp_step(a, u0, vmin, half, max_dv, dv, u1, clipped)
+    _ramp_step(a, u0, vmin, half, max_dv, dv, u1, e(a.shape), clipped)
     return dv, u1, clipped
 
 

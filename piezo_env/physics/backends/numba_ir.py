@@ -1,8 +1,9 @@
 """Hand-written LLVM IR for the numba kernel (:mod:`.numba_kernel`): calls through a
 friction law's compiled C callback, the leg maps on the four legs as 4-wide vectors, the
-legs' response to their contact forces, and the atomic counter that hands out chunks of
-motors. numba does not vectorise four-wide straight-line code, so these are written as
-vector IR; each is an ``@intrinsic`` inlined into the kernel.
+legs' response to their contact forces, a 4-wide store of four doubles, and the atomic
+counter that hands out chunks of motors. numba does not vectorise four-wide straight-line
+code, so these are written as vector IR; each is an ``@intrinsic`` inlined into the
+kernel.
 """
 
 from __future__ import annotations
