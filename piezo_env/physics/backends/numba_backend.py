@@ -1,8 +1,9 @@
 """The numba backend: the numpy backend's arithmetic, compiled.
 
 This module is its Python side (``run``, ``step``, the tables prepared once, the serial or
-parallel choice); the compiled kernel is :mod:`.numba_kernel`, the hand-written vector IR
-it inlines :mod:`.numba_ir`, and the packing of the leg maps :mod:`.numba_tables`.
+parallel choice); the compiled kernel is :mod:`.numba_kernel`, the contact solves and the
+hand-written vector IR it inlines :mod:`.numba_solves` and :mod:`.numba_ir`, and the
+packing of the leg maps :mod:`.numba_tables`.
 
 ``run`` is one compiled call over all S steps: motors run in parallel (``prange``, no
 reduction across motors, so results do not depend on the thread count or the batch size),
