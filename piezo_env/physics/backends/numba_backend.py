@@ -1,9 +1,10 @@
 """The numba backend: the numpy backend's arithmetic, compiled.
 
 This module is its Python side (``run``, ``step``, the tables prepared once, the serial or
-parallel choice); the compiled kernel is :mod:`.numba_kernel`, the contact solves and the
-hand-written vector IR it inlines :mod:`.numba_solves` and :mod:`.numba_ir`, and the
-packing of the leg maps :mod:`.numba_tables`.
+parallel choice); the compiled kernel is :mod:`.numba_kernel` (its entry points in
+:mod:`.numba_drivers`), the contact solves and the hand-written vector IR it inlines
+:mod:`.numba_solves` and :mod:`.numba_ir`, and the packing of the leg maps
+:mod:`.numba_tables`.
 
 ``run`` is one compiled call over all S steps: motors run in parallel (``prange``, no
 reduction across motors, so results do not depend on the thread count or the batch size),
@@ -61,6 +62,7 @@ from ..kernel import (
     StepOutputs,
 )
 from . import RunResult, cpu_idle
+from .numba_drivers import _buf_size, _run_parallel, _run_serial
 from .numba_ir import _law_callbacks
 from .numba_kernel import (
     _FIELD_AT,
@@ -69,9 +71,6 @@ from .numba_kernel import (
     _FIELD_SIZE,
     _FIELDS,
     _NO_RECORD,
-    _buf_size,
-    _run_parallel,
-    _run_serial,
 )
 from .numba_tables import _modal_table, _pack
 
